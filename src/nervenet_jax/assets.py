@@ -1,0 +1,186 @@
+"""MJCF generators for the NerveNet agents (Centipede, CpCentipede, Snake).
+
+The bodies, joints, ranges, gears, densities and names follow the original NerveNet release
+(see ``shared/reference/original-nervenet.md``). Everything is generated from a few numbers, so
+the committed files under ``assets/mjcf/`` can be checked against the generator.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+NUMBER_WORDS = {
+    3: "Three", 4: "Four", 5: "Five", 6: "Six", 7: "Seven", 8: "Eight", 9: "Nine", 10: "Ten",
+    12: "Twelve", 14: "Fourteen", 20: "Twenty", 30: "Thirty", 40: "Forty",
+}
+CENTIPEDE_LEGS = (4, 6, 8, 10, 12, 14, 20, 30, 40)
+CP_CENTIPEDE_LEGS = (6, 8, 10, 12, 14)
+SNAKE_PODS = (3, 4, 5, 6, 7, 8, 9, 10)
+# Motors removed in the "crippled" centipede: the front torso's legs.
+CRIPPLED_JOINTS = ("lefthip_0", "ankle_0", "righthip_1", "ankle_1")
+
+
+def _leg(k: int, indent: str) -> list[str]:
+    """One leg (thigh + foot) of a centipede torso: even k on the left, odd k on the right."""
+    side = -1.0 if k % 2 == 0 else 1.0
+    hip = "lefthip" if k % 2 == 0 else "righthip"
+    y_thigh, y_foot = 0.28 * side, 0.6 * side
+    axis = "1 0 0" if k % 2 == 0 else "-1 0 0"
+    i2 = indent + "  "
+    return [
+        f'{indent}<body name="legbody_{k}" pos="0 {y_thigh:g} 0">',
+        f'{i2}<joint name="{hip}_{k}" type="hinge" pos="0 0 0" axis="0 0 1" range="-40 40"/>',
+        f'{i2}<geom name="legGeom_{k}" type="capsule" fromto="0 0 0 0 {y_thigh:g} 0" size="0.08"/>',
+        f'{i2}<body name="frontFoot_{k}" pos="0 {y_thigh:g} 0">',
+        f'{i2}  <joint name="ankle_{k}" type="hinge" pos="0 0 0" axis="{axis}" range="30 100"/>',
+        f'{i2}  <geom name="footGeom_{k}" type="capsule" fromto="0 0 0 0 {y_foot:g} 0"'
+        ' size="0.08"/>',
+        f"{i2}</body>",
+        f"{indent}</body>",
+    ]
+
+
+def _torso(i: int, n_torsos: int, indent: str) -> list[str]:
+    """Torso i with its two legs and, recursively, the torsos behind it."""
+    i2 = indent + "  "
+    if i == 0:
+        lines = [
+            f'{indent}<body name="torso_0" pos="0 0 0.75">',
+            f'{i2}<joint name="root" type="free" pos="0 0 0" armature="0" damping="0"'
+            ' limited="false"/>',
+        ]
+    else:
+        lines = [
+            f'{indent}<body name="torso_{i}" pos="0.5 0 0">',
+            f'{i2}<joint name="body_{i}" type="hinge" pos="-0.25 0 0" axis="0 0 1"'
+            ' range="-20 20"/>',
+            f'{i2}<joint name="bodyupdown_{i}" type="hinge" pos="-0.25 0 0" axis="0 1 0"'
+            ' range="-10 30"/>',
+        ]
+    lines.append(f'{i2}<geom name="torsoGeom_{i}" type="sphere" pos="0 0 0" size="0.25"'
+                 ' density="100"/>')
+    lines += _leg(2 * i, i2) + _leg(2 * i + 1, i2)
+    if i + 1 < n_torsos:
+        lines += _torso(i + 1, n_torsos, i2)
+    lines.append(f"{indent}</body>")
+    return lines
+
+
+def centipede_xml(num_legs: int, crippled: bool = False) -> str:
+    """MJCF text of Centipede-``num_legs`` (CpCentipede when ``crippled``)."""
+    if num_legs < 4 or num_legs % 2:
+        raise ValueError(f"a centipede needs an even number of legs >= 4, got {num_legs}")
+    n_torsos = num_legs // 2
+    name = ("CpCentipede" if crippled else "Centipede") + NUMBER_WORDS.get(num_legs, str(num_legs))
+    motors = []
+    for i in range(n_torsos):
+        for k in (2 * i, 2 * i + 1):
+            hip = "lefthip" if k % 2 == 0 else "righthip"
+            motors += [(f"{hip}_{k}", 150), (f"ankle_{k}", 150)]
+    for i in range(1, n_torsos):
+        motors += [(f"body_{i}", 100), (f"bodyupdown_{i}", 100)]
+    if crippled:
+        motors = [m for m in motors if m[0] not in CRIPPLED_JOINTS]
+    lines = [
+        f'<mujoco model="{name}">',
+        '  <compiler angle="degree" coordinate="local" inertiafromgeom="true"/>',
+        '  <option integrator="RK4" timestep="0.01"/>',
+        "  <default>",
+        '    <joint armature="1" damping="1" limited="true"/>',
+        '    <geom conaffinity="0" condim="3" density="25" friction="1.5 0.1 0.1" margin="0.01"'
+        ' rgba="0.8 0.6 0.4 1"/>',
+        "  </default>",
+        "  <asset>",
+        '    <texture name="grid" type="2d" builtin="checker" rgb1="0.1 0.2 0.3"'
+        ' rgb2="0.2 0.3 0.4" width="512" height="512"/>',
+        '    <material name="grid" texture="grid" texrepeat="40 40" reflectance="0.2"/>',
+        "  </asset>",
+        "  <worldbody>",
+        '    <light cutoff="100" diffuse="1 1 1" dir="0 0 -1.3" directional="true"'
+        ' pos="0 0 1.3" specular=".1 .1 .1"/>',
+        '    <geom name="floor" type="plane" pos="0 0 0" size="40 40 40" conaffinity="1"'
+        ' condim="3" material="grid" rgba="0.8 0.9 0.8 1"/>',
+    ]
+    lines += _torso(0, n_torsos, "    ")
+    lines += ["  </worldbody>", "  <actuator>"]
+    lines += [
+        f'    <motor name="{j}" joint="{j}" ctrllimited="true" ctrlrange="-1 1" gear="{g}"/>'
+        for j, g in motors
+    ]
+    lines += ["  </actuator>", "</mujoco>", ""]
+    return "\n".join(lines)
+
+
+def snake_xml(num_pods: int) -> str:
+    """MJCF text of Snake-``num_pods`` (Gym's Swimmer extended to ``num_pods`` pods)."""
+    if num_pods < 2:
+        raise ValueError(f"a snake needs at least 2 pods, got {num_pods}")
+    name = "Snake" + NUMBER_WORDS.get(num_pods, str(num_pods))
+    lines = [
+        f'<mujoco model="{name}">',
+        '  <compiler angle="degree" coordinate="local" inertiafromgeom="true"/>',
+        '  <option density="4000" integrator="RK4" timestep="0.01" viscosity="0.1">',
+        '    <flag contact="disable"/>',
+        "  </option>",
+        "  <default>",
+        '    <geom conaffinity="0" condim="1" contype="0" rgba="0.8 0.6 0.4 1"/>',
+        '    <joint armature="0.1"/>',
+        "  </default>",
+        "  <worldbody>",
+        '    <light cutoff="100" diffuse="1 1 1" dir="0 0 -1.3" directional="true"'
+        ' pos="0 0 1.3" specular=".1 .1 .1"/>',
+        '    <geom name="floor" type="plane" pos="0 0 -0.1" size="40 40 0.1"'
+        ' rgba="0.8 0.9 0.8 1"/>',
+    ]
+    indent = "    "
+    for i in range(1, num_pods + 1):
+        pos = "0 0 0" if i == 1 else "-1 0 0"
+        lines.append(f'{indent}<body name="podBody_{i}" pos="{pos}">')
+        i2 = indent + "  "
+        lines.append(f'{i2}<geom name="podGeom_{i}" type="capsule" density="1000"'
+                     ' fromto="0 0 0 -1 0 0" size="0.1"/>')
+        if i == 1:
+            lines += [
+                f'{i2}<joint name="slider1" type="slide" pos="0 0 0" axis="1 0 0"/>',
+                f'{i2}<joint name="slider2" type="slide" pos="0 0 0" axis="0 1 0"/>',
+                f'{i2}<joint name="rot_1" type="hinge" pos="0 0 0" axis="0 0 1"/>',
+                f'{i2}<site name="tip" pos="0 0 0" size="0.02"/>',
+            ]
+        else:
+            lines.append(f'{i2}<joint name="rot_{i}" type="hinge" pos="0 0 0" axis="0 0 1"'
+                         ' limited="true" range="-100 100"/>')
+        indent = i2
+    for i in range(num_pods, 0, -1):
+        lines.append("    " + "  " * (i - 1) + "</body>")
+    lines += ["  </worldbody>", "  <actuator>"]
+    lines += [
+        f'    <motor name="rot_{i}" joint="rot_{i}" ctrllimited="true" ctrlrange="-1 1"'
+        ' gear="150"/>'
+        for i in range(2, num_pods + 1)
+    ]
+    lines += ["  </actuator>", "</mujoco>", ""]
+    return "\n".join(lines)
+
+
+def all_models() -> dict[str, str]:
+    """Every generated model, by name."""
+    models: dict[str, str] = {}
+    for n in CENTIPEDE_LEGS:
+        models["Centipede" + NUMBER_WORDS[n]] = centipede_xml(n)
+    for n in CP_CENTIPEDE_LEGS:
+        models["CpCentipede" + NUMBER_WORDS[n]] = centipede_xml(n, crippled=True)
+    for n in SNAKE_PODS:
+        models["Snake" + NUMBER_WORDS[n]] = snake_xml(n)
+    return models
+
+
+def write_assets(directory: str | Path) -> list[Path]:
+    """Write every model as ``<Name>.xml`` into ``directory``; returns the written paths."""
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, xml in all_models().items():
+        path = out / f"{name}.xml"
+        path.write_text(xml)
+        paths.append(path)
+    return paths
