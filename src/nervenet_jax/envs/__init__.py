@@ -1,0 +1,66 @@
+"""MJX environments of the NerveNet agents: ``make(name, **overrides)`` and ``names()``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+
+from nervenet_jax import assets
+from nervenet_jax.envs.base import METRIC_KEYS, PROFILES, MjxEnv, PhysicsProfile, State, apply_profile
+from nervenet_jax.envs.centipede import Centipede
+from nervenet_jax.envs.snake import Snake
+from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
+from nervenet_jax.graph import ObsSpec
+
+__all__ = ["AutoReset", "Batched", "Centipede", "METRIC_KEYS", "MjxEnv", "PROFILES",
+           "PhysicsProfile", "Snake", "State", "make", "names", "resolve_batch_mode", "family"]
+
+_WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
+
+
+def names() -> list[str]:
+    """Every registered environment name."""
+    return list(assets.all_models())
+
+
+def family(name: str) -> str:
+    """``Centipede``, ``CpCentipede`` or ``Snake``: agents of one family share node kinds."""
+    for prefix in ("CpCentipede", "Centipede", "Snake"):
+        if name.startswith(prefix):
+            return prefix
+    raise ValueError(_unknown(name))
+
+
+def _unknown(name: str) -> str:
+    return f"unknown environment {name!r}; known environments: {', '.join(names())}"
+
+
+def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
+         max_steps: int = 1000, integrator: str | None = None, iterations: int | None = None,
+         ls_iterations: int | None = None, **overrides: Any) -> MjxEnv:
+    """The environment ``name`` (see ``names()``) under a physics ``profile``.
+
+    ``integrator``, ``iterations`` and ``ls_iterations`` override the profile's solver
+    settings; further keyword arguments override the task's fields (e.g. ``survive_bonus``).
+    """
+    models = assets.all_models()
+    if name not in models:
+        raise ValueError(_unknown(name))
+    if max_steps <= 0:
+        raise ValueError(f"max_steps must be positive, got {max_steps}")
+    mj_model = mujoco.MjModel.from_xml_string(models[name])
+    mj_model = apply_profile(mj_model, profile, integrator=integrator, iterations=iterations,
+                             ls_iterations=ls_iterations)
+    fam = family(name)
+    size = _WORD_TO_NUMBER[name[len(fam):]]
+    common = dict(name=name, mj_model=mj_model, max_steps=max_steps,
+                  profile=profile if isinstance(profile, str) else "custom")
+    try:
+        if fam == "Snake":
+            return Snake(frame_skip=frame_skip or 4, obs_spec=ObsSpec(2, cfrc_ext=False),
+                         num_pods=size, **common, **overrides)
+        return Centipede(frame_skip=frame_skip or 5, obs_spec=ObsSpec(2, cfrc_ext=True),
+                         num_legs=size, **common, **overrides)
+    except TypeError as err:
+        raise ValueError(f"bad override for {name}: {err}") from None

@@ -1,0 +1,141 @@
+"""Wrappers: automatic reset with episode statistics, and batching by ``vmap`` or ``lax.map``."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+from nervenet_jax.envs.base import MjxEnv, State
+
+BATCH_MODES = ("auto", "vmap", "map")
+# On CPU, vmap over MJX's level-by-level body-tree scans collapses for deep trees
+# (docs/benchmarks.md); lax.map runs the batch one environment at a time instead.
+CPU_VMAP_MAX_DEPTH = 6
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class AutoReset:
+    """Starts a new episode when one ends, keeping the finished episode's statistics.
+
+    After a done step, ``obs`` is the new episode's first observation, ``info["final_obs"]``
+    the last observation of the finished one (for bootstrapping on truncation), and
+    ``info["episode"]`` holds the finished episode's return, length and distance.
+    """
+
+    env: MjxEnv
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+    def reset(self, key: jax.Array) -> State:
+        key, sub = jax.random.split(key)
+        state = self.env.reset(sub)
+        zero = jnp.zeros(())
+        info = dict(state.info, rng=key, reset_key=key, final_obs=state.obs, episode_return=zero,
+                    episode_length=jnp.zeros((), jnp.int32),
+                    episode={"return": zero, "length": jnp.zeros((), jnp.int32),
+                             "distance": zero})
+        return state.replace(info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        stepped = self._step_no_reset(state, action)
+        fresh = jax.lax.cond(stepped.done, lambda: self.env.reset(stepped.info["reset_key"]),
+                             lambda: _inner(stepped))
+        return self._merge(stepped, fresh)
+
+    # The pieces, also used by ``Batched`` to reset a whole batch only when some env is done.
+    def _step_no_reset(self, state: State, action: jax.Array) -> State:
+        inner = self.env.step(_inner(state), action)
+        ep_return = state.info["episode_return"] + inner.reward
+        ep_length = state.info["episode_length"] + 1
+        done = inner.done
+        episode = {
+            "return": jnp.where(done, ep_return, state.info["episode"]["return"]),
+            "length": jnp.where(done, ep_length, state.info["episode"]["length"]),
+            "distance": jnp.where(done, inner.metrics["distance"],
+                                  state.info["episode"]["distance"]),
+        }
+        rng, reset_key = jax.random.split(state.info["rng"])
+        info = dict(inner.info, rng=rng, reset_key=reset_key, final_obs=inner.obs,
+                    episode_return=ep_return, episode_length=ep_length, episode=episode)
+        return inner.replace(info=info)
+
+    @staticmethod
+    def _merge(stepped: State, fresh: State) -> State:
+        done = stepped.done
+
+        def pick(new: jax.Array, old: jax.Array) -> jax.Array:
+            cond = jnp.reshape(done, done.shape + (1,) * (old.ndim - done.ndim))
+            return jnp.where(cond, new, old)
+
+        info = dict(stepped.info)
+        info["steps"] = pick(fresh.info["steps"], stepped.info["steps"])
+        info["x_start"] = pick(fresh.info["x_start"], stepped.info["x_start"])
+        info["episode_return"] = pick(jnp.zeros_like(stepped.info["episode_return"]),
+                                      stepped.info["episode_return"])
+        info["episode_length"] = pick(jnp.zeros_like(stepped.info["episode_length"]),
+                                      stepped.info["episode_length"])
+        data = jax.tree_util.tree_map(pick, fresh.data, stepped.data)
+        return stepped.replace(data=data, obs=pick(fresh.obs, stepped.obs), info=info)
+
+
+def _inner(state: State) -> State:
+    """The wrapped environment's own view of an auto-reset state."""
+    keep = ("steps", "x_start")
+    return state.replace(info={k: state.info[k] for k in keep})
+
+
+def resolve_batch_mode(env: MjxEnv, mode: str = "auto", backend: str | None = None) -> str:
+    """``vmap`` or ``map``: ``auto`` picks ``map`` only for deep bodies on CPU."""
+    if mode not in BATCH_MODES:
+        raise ValueError(f"unknown batch mode {mode!r}; choose one of {BATCH_MODES}")
+    if mode != "auto":
+        return mode
+    from nervenet_jax.envs.base import tree_depth
+
+    backend = backend or jax.default_backend()
+    deep = tree_depth(env.mj_model) > CPU_VMAP_MAX_DEPTH
+    return "map" if backend == "cpu" and deep else "vmap"
+
+
+def _batch(fn: Callable, mode: str) -> Callable:
+    if mode == "vmap":
+        return jax.vmap(fn)
+    return lambda *args: jax.lax.map(lambda xs: fn(*xs), args)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Batched:
+    """A batch of environments: ``reset(keys)`` and ``step(states, actions)`` over axis 0.
+
+    Wrapping an ``AutoReset`` env, the batch is reset only on steps where some env is done,
+    so a vmapped batch does not pay for a reset on every step.
+    """
+
+    env: MjxEnv | AutoReset
+    mode: str = "auto"
+
+    def __post_init__(self) -> None:
+        base = self.env.env if isinstance(self.env, AutoReset) else self.env
+        object.__setattr__(self, "mode", resolve_batch_mode(base, self.mode))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+    def reset(self, keys: jax.Array) -> State:
+        return _batch(self.env.reset, self.mode)(keys)
+
+    def step(self, states: State, actions: jax.Array) -> State:
+        if not isinstance(self.env, AutoReset):
+            return _batch(self.env.step, self.mode)(states, actions)
+        auto = self.env
+        stepped = _batch(auto._step_no_reset, self.mode)(states, actions)
+
+        def reset_all() -> State:
+            return _batch(auto.env.reset, self.mode)(stepped.info["reset_key"])
+
+        fresh = jax.lax.cond(jnp.any(stepped.done), reset_all, lambda: _inner(stepped))
+        return AutoReset._merge(stepped, fresh)
