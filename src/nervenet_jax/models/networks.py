@@ -1,0 +1,264 @@
+"""NerveNet, TreeNet, MLP and Random actor-critics as pure functions of parameter pytrees.
+
+Every network is a ``Network(init, apply)`` over one ``PaddedGraph`` (closed over as constant
+arrays): ``apply(params, obs) -> (mean, log_std, value)`` for normalised flat observations of
+shape ``(..., observation_size)``; ``mean`` and ``log_std`` have the graph's (padded) action
+size, padded actions being zero.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from nervenet_jax.graph import EDGE_TYPES, NODE_TYPES, SUPER_KIND, PaddedGraph
+from nervenet_jax.models.layers import (
+    PRECISION, Params, dense_init, gru_init, mlp, mlp_init, typed_dense, typed_gru)
+
+MODELS = ("nervenet", "treenet", "mlp", "random")
+VALUE_MODES = ("mlp", "gnn", "shared")  # NerveNet-MLP, NerveNet-2, NerveNet-1
+AGGREGATIONS = ("mean", "sum", "max")
+UPDATES = ("gru", "mlp")
+MESSAGE_PASSING = ("segment", "dense")
+OUTPUT_MODES = ("shared", "per_kind")
+
+
+class Network(NamedTuple):
+    """An actor-critic: ``init(key) -> params``; ``apply(params, obs) -> (mean, log_std, v)``."""
+
+    init: Callable[[jax.Array], Params]
+    apply: Callable[[Params, jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
+    model: str
+    uniform: bool = False  # the Random baseline: sample actions uniformly in [-1, 1]
+
+
+class GNNSpec(NamedTuple):
+    """Hyperparameters of the NerveNet / TreeNet propagation model (paper section 4.2)."""
+
+    hidden: int = 64
+    kind_embed: int = 32
+    prop_steps: int = 4
+    aggregation: str = "mean"
+    update: str = "gru"
+    message_passing: str = "segment"
+    output: str = "shared"
+    output_hidden: tuple[int, ...] = (64, 64)
+    value: str = "mlp"
+    value_hidden: tuple[int, ...] = (64, 64)
+
+
+def _check(value: str, allowed: tuple[str, ...], what: str) -> None:
+    if value not in allowed:
+        raise ValueError(f"unknown {what} {value!r}; choose one of {list(allowed)}")
+
+
+def check_spec(spec: GNNSpec) -> None:
+    """``ValueError`` naming the bad field of ``spec``."""
+    _check(spec.aggregation, AGGREGATIONS, "aggregation")
+    _check(spec.update, UPDATES, "update")
+    _check(spec.message_passing, MESSAGE_PASSING, "message passing")
+    _check(spec.output, OUTPUT_MODES, "output mode")
+    _check(spec.value, VALUE_MODES, "value mode")
+    if spec.hidden <= spec.kind_embed:
+        raise ValueError(f"hidden ({spec.hidden}) must exceed kind_embed ({spec.kind_embed})")
+    if spec.prop_steps < 0:
+        raise ValueError(f"prop_steps must be >= 0, got {spec.prop_steps}")
+
+
+# -- the graph network core ------------------------------------------------------------------
+def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
+    k_in, k_kind, k_msg, k_up = jax.random.split(key, 4)
+    h, k_obs = spec.hidden, int(g.obs_index.shape[-1])
+    params = {
+        "input": dense_init(k_in, k_obs, h - spec.kind_embed, 1.0, len(NODE_TYPES)),
+        "kind_embed": 0.1 * jax.random.normal(k_kind, (len(g.kinds), spec.kind_embed)),
+        "message": dense_init(k_msg, h, h, 1.0, len(EDGE_TYPES)),
+    }
+    if spec.update == "gru":
+        params["update"] = gru_init(k_up, h, h, len(NODE_TYPES))
+    else:
+        params["update"] = dense_init(k_up, 2 * h, h, 1.0, len(NODE_TYPES))
+    return params
+
+
+def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.Array:
+    """Node states ``(..., N, hidden)`` after ``prop_steps`` rounds of message passing."""
+    node_mask = g.node_mask[:, None].astype(obs.dtype)
+    x = obs[..., g.obs_index] * g.obs_mask
+    e = jnp.tanh(typed_dense(p["input"], x, g.node_type))
+    kind = jnp.broadcast_to(p["kind_embed"][g.node_kind], e.shape[:-1] + (spec.kind_embed,))
+    h0 = jnp.concatenate([e, kind], axis=-1) * node_mask
+    aggregate = _aggregator(g, spec)
+
+    def propagate(h: jax.Array, _: None) -> tuple[jax.Array, None]:
+        agg = aggregate(p["message"], h)
+        if spec.update == "gru":
+            new = typed_gru(p["update"], agg, h, g.node_type)
+        else:
+            new = jnp.tanh(typed_dense(p["update"], jnp.concatenate([agg, h], -1), g.node_type))
+        return new * node_mask, None
+
+    h, _ = jax.lax.scan(propagate, h0, None, length=spec.prop_steps)
+    return h
+
+
+def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], jax.Array]:
+    """Message (tanh MLP per edge type) + aggregation over in-coming edges, as ``f(p, h)``."""
+    n = g.num_nodes
+    edge_mask = g.edge_mask.astype(jnp.float32)
+    in_degree = jax.ops.segment_sum(edge_mask, g.receivers, num_segments=n)
+    inv_degree = (1.0 / jnp.maximum(in_degree, 1.0))[:, None]
+
+    if spec.message_passing == "dense" and spec.aggregation != "max":
+        present = np.unique(np.asarray(g.edge_type)[np.asarray(g.edge_mask)])
+        adjacency = g.adjacency()[present]  # (T', receiver, sender)
+
+        def dense_agg(p: Params, h: jax.Array) -> jax.Array:
+            w, b = p["w"][present], p["b"][present]
+            msgs = jnp.tanh(jnp.einsum("...nh,thk->...tnk", h, w, precision=PRECISION)
+                            + b[:, None, :])
+            agg = jnp.einsum("trs,...tsk->...rk", adjacency, msgs, precision=PRECISION)
+            return agg * inv_degree if spec.aggregation == "mean" else agg
+
+        return dense_agg
+
+    def segment_agg(p: Params, h: jax.Array) -> jax.Array:
+        msgs = jnp.tanh(typed_dense(p, h[..., g.senders, :], g.edge_type))  # (..., E, H)
+        msgs = jnp.moveaxis(msgs, -2, 0)  # segment ops reduce over the leading axis
+        if spec.aggregation == "max":
+            msgs = jnp.where(g.edge_mask.reshape((-1,) + (1,) * (msgs.ndim - 1)), msgs, -jnp.inf)
+            agg = jax.ops.segment_max(msgs, g.receivers, num_segments=n)
+            agg = jnp.where(jnp.isfinite(agg), agg, 0.0)
+        else:
+            msgs = msgs * edge_mask.reshape((-1,) + (1,) * (msgs.ndim - 1))
+            agg = jax.ops.segment_sum(msgs, g.receivers, num_segments=n)
+        agg = jnp.moveaxis(agg, 0, -2)
+        return agg * inv_degree if spec.aggregation == "mean" else agg
+
+    return segment_agg
+
+
+def _masked_mean(h: jax.Array, mask: jax.Array) -> jax.Array:
+    m = mask.astype(h.dtype)[:, None]
+    return jnp.sum(h * m, axis=-2) / jnp.maximum(jnp.sum(m), 1.0)
+
+
+# -- the actor-critics -----------------------------------------------------------------------
+def make_network(model: str, graph: PaddedGraph, spec: GNNSpec = GNNSpec(),
+                 mlp_hidden: tuple[int, ...] = (64, 64)) -> Network:
+    """The actor-critic ``model`` (one of ``MODELS``) over the padded ``graph``."""
+    _check(model, MODELS, "model")
+    if graph.node_mask.ndim != 1:
+        raise ValueError("make_network takes one (unbatched) PaddedGraph; use graph.index(i)")
+    if model == "mlp":
+        return _mlp_network(graph, mlp_hidden)
+    if model == "random":
+        return _random_network(graph)
+    check_spec(spec)
+    if model == "treenet":
+        if SUPER_KIND not in graph.kinds:
+            raise ValueError("TreeNet needs the star graph: from_mjcf(..., star=True)")
+        return _treenet(graph, spec)
+    return _nervenet(graph, spec)
+
+
+def _value_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
+    k1, k2 = jax.random.split(key)
+    if spec.value == "mlp":
+        return {"mlp": mlp_init(k1, [g.observation_size, *spec.value_hidden, 1])}
+    head = {"head": mlp_init(k2, [spec.hidden, *spec.value_hidden, 1])}
+    if spec.value == "gnn":
+        head["gnn"] = gnn_init(k1, g, spec)
+    return head
+
+
+def _value_apply(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array,
+                 spec: GNNSpec) -> jax.Array:
+    if spec.value == "mlp":
+        return mlp(p["mlp"], obs)[..., 0]
+    if spec.value == "gnn":
+        h = gnn_states(p["gnn"], g, obs, spec)
+    return mlp(p["head"], _masked_mean(h, g.node_mask))[..., 0]
+
+
+def _nervenet(g: PaddedGraph, spec: GNNSpec) -> Network:
+    slots = g.max_slots
+    n_kinds = len(g.kinds)
+    act_mask = g.act_mask.astype(jnp.float32)
+
+    def init(key: jax.Array) -> Params:
+        k_gnn, k_out, k_val = jax.random.split(key, 3)
+        types = n_kinds if spec.output == "per_kind" else None
+        return {
+            "gnn": gnn_init(k_gnn, g, spec),
+            "output": mlp_init(k_out, [spec.hidden, *spec.output_hidden, slots], 0.01, types),
+            "log_std": jnp.zeros(n_kinds),
+            "value": _value_init(k_val, g, spec),
+        }
+
+    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        h = gnn_states(p["gnn"], g, obs, spec)
+        h_act = h[..., g.act_node, :]
+        out = mlp(p["output"], h_act, type_ids=g.act_kind if spec.output == "per_kind" else None)
+        mean = jnp.sum(out * jax.nn.one_hot(g.act_slot, slots), axis=-1) * act_mask
+        log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
+        return mean, log_std, _value_apply(p["value"], g, obs, h, spec)
+
+    return Network(init, apply, "nervenet")
+
+
+def _treenet(g: PaddedGraph, spec: GNNSpec) -> Network:
+    super_node = int(np.argmax(np.asarray(g.node_kind) == g.kinds.index(SUPER_KIND)))
+    n_act, n_kinds = g.num_actions, len(g.kinds)
+    act_mask = g.act_mask.astype(jnp.float32)
+
+    def init(key: jax.Array) -> Params:
+        k_gnn, k_out, k_val = jax.random.split(key, 3)
+        return {
+            "gnn": gnn_init(k_gnn, g, spec),
+            "output": mlp_init(k_out, [spec.hidden, *spec.output_hidden, n_act], 0.01),
+            "log_std": jnp.zeros(n_kinds),
+            "value": _value_init(k_val, g, spec),
+        }
+
+    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        h = gnn_states(p["gnn"], g, obs, spec)
+        mean = mlp(p["output"], h[..., super_node, :]) * act_mask
+        log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
+        return mean, log_std, _value_apply(p["value"], g, obs, h, spec)
+
+    return Network(init, apply, "treenet")
+
+
+def _mlp_network(g: PaddedGraph, hidden: tuple[int, ...]) -> Network:
+    n_obs, n_act = g.observation_size, g.num_actions
+    act_mask = g.act_mask.astype(jnp.float32)
+
+    def init(key: jax.Array) -> Params:
+        k_pi, k_v = jax.random.split(key)
+        return {"policy": mlp_init(k_pi, [n_obs, *hidden, n_act], 0.01),
+                "log_std": jnp.zeros(n_act),
+                "value": mlp_init(k_v, [n_obs, *hidden, 1])}
+
+    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        mean = mlp(p["policy"], obs) * act_mask
+        log_std = jnp.broadcast_to(p["log_std"] * act_mask, mean.shape)
+        return mean, log_std, mlp(p["value"], obs)[..., 0]
+
+    return Network(init, apply, "mlp")
+
+
+def _random_network(g: PaddedGraph) -> Network:
+    n_act = g.num_actions
+
+    def init(key: jax.Array) -> Params:
+        return {"log_std": jnp.zeros(n_act)}
+
+    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        shape = obs.shape[:-1] + (n_act,)
+        return jnp.zeros(shape), jnp.broadcast_to(p["log_std"], shape), jnp.zeros(obs.shape[:-1])
+
+    return Network(init, apply, "random", uniform=True)

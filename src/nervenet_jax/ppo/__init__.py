@@ -1,0 +1,7 @@
+"""PPO pieces: GAE, the clipped-surrogate / value / KL-penalty loss, running normalisation."""
+
+from nervenet_jax.ppo.losses import LossConfig, gae, ppo_loss
+from nervenet_jax.ppo.normalizer import RunningStats, init_stats, normalize, update_stats
+
+__all__ = ["LossConfig", "RunningStats", "gae", "init_stats", "normalize", "ppo_loss",
+           "update_stats"]

@@ -1,0 +1,69 @@
+"""Generalised advantage estimation and the PPO loss of paper section 4.3."""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from nervenet_jax.models import distribution
+
+
+class LossConfig(NamedTuple):
+    """Loss coefficients; fields may be traced scalars (vmapped hyperparameter sweeps)."""
+
+    clip_eps: float | jax.Array = 0.2
+    value_coef: float | jax.Array = 0.5
+    entropy_coef: float | jax.Array = 0.0
+    normalize_advantages: bool = True
+
+
+def gae(rewards: jax.Array, values: jax.Array, next_values: jax.Array, terminated: jax.Array,
+        done: jax.Array, gamma: float | jax.Array, lam: float | jax.Array
+        ) -> tuple[jax.Array, jax.Array]:
+    """Advantages and returns over a time-major rollout ``(T, ...)``.
+
+    ``next_values[t]`` is the value of the observation reached by step t (before any reset):
+    it is bootstrapped unless the step ``terminated``; ``done`` (terminated or truncated)
+    cuts the advantage recursion at episode ends.
+    """
+    deltas = rewards + gamma * (1.0 - terminated) * next_values - values
+
+    def backward(carry: jax.Array, x: tuple[jax.Array, jax.Array]) -> tuple[jax.Array, jax.Array]:
+        delta, d = x
+        adv = delta + gamma * lam * (1.0 - d) * carry
+        return adv, adv
+
+    _, adv = jax.lax.scan(backward, jnp.zeros_like(deltas[0]), (deltas, done), reverse=True)
+    return adv, adv + values
+
+
+class Batch(NamedTuple):
+    obs: jax.Array  # normalised
+    action: jax.Array
+    log_prob: jax.Array
+    mean: jax.Array
+    log_std: jax.Array
+    advantage: jax.Array
+    target: jax.Array
+
+
+def ppo_loss(apply: Callable, params, batch: Batch, act_mask: jax.Array, kl_coef: jax.Array,
+             cfg: LossConfig) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Clipped surrogate + value loss + KL(old || new) penalty - entropy bonus."""
+    mean, log_std, value = apply(params, batch.obs)
+    logp = distribution.log_prob(batch.action, mean, log_std, act_mask)
+    ratio = jnp.exp(logp - batch.log_prob)
+    adv = batch.advantage
+    if cfg.normalize_advantages:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    surrogate = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
+    policy_loss = -jnp.mean(surrogate)
+    value_loss = 0.5 * jnp.mean(jnp.square(value - batch.target))
+    ent = jnp.mean(distribution.entropy(log_std, act_mask))
+    kl = jnp.mean(distribution.kl(batch.mean, batch.log_std, mean, log_std, act_mask))
+    total = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * ent + kl_coef * kl
+    clip_frac = jnp.mean((jnp.abs(ratio - 1.0) > cfg.clip_eps).astype(jnp.float32))
+    return total, {"loss": total, "policy_loss": policy_loss, "value_loss": value_loss,
+                   "entropy": ent, "kl": kl, "clip_fraction": clip_frac}

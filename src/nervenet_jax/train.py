@@ -1,0 +1,368 @@
+"""The whole PPO training run as one pure function: ``make_train(config) -> train(key)``.
+
+Reset, rollouts (a ``lax.scan`` over batched env steps), GAE, the epochs of minibatch updates
+and every iteration of the run are inside ``train``, so ``jax.jit(train)`` compiles the run and
+``jax.jit(jax.vmap(train))(keys)`` trains many seeds (or learning rates) at once. Metrics reach
+the host each iteration through ``jax.debug.callback``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from nervenet_jax import envs, graph as graph_lib, models
+from nervenet_jax.models import distribution
+from nervenet_jax.ppo import LossConfig, RunningStats, gae, init_stats, normalize, update_stats
+from nervenet_jax.ppo.losses import Batch, ppo_loss
+
+LR_SCHEDULES = ("constant", "linear", "adaptive")
+TRAINABLE_MODELS = ("nervenet", "treenet", "mlp")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Every setting of a training run (defaults: paper appendix A and the original release)."""
+
+    env: str = "CentipedeFour"
+    model: str = "nervenet"
+    total_steps: int = 1_000_000
+    num_envs: int = 64
+    unroll_length: int = 32
+    num_minibatches: int = 4
+    update_epochs: int = 10
+    # PPO (paper section 4.3, appendix A.1)
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    value_coef: float = 0.5
+    entropy_coef: float = 0.0
+    kl_target: float = 0.01
+    kl_coef: float = 0.1
+    adaptive_kl_coef: bool = True
+    learning_rate: float = 3e-4
+    lr_schedule: str = "adaptive"
+    max_grad_norm: float = 5.0
+    normalize_observations: bool = True
+    obs_clip: float = 5.0
+    normalize_advantages: bool = True
+    reward_scale: float = 1.0
+    # networks (paper section 4.2)
+    hidden: int = 64
+    kind_embed: int = 32
+    prop_steps: int = 4
+    aggregation: str = "mean"
+    update: str = "gru"
+    message_passing: str = "segment"
+    output: str = "shared"
+    value: str = "mlp"
+    mlp_hidden: tuple[int, ...] = (64, 64)
+    # physics
+    profile: str = "faithful"
+    max_episode_steps: int = 1000
+    batch_mode: str = "auto"
+
+    @property
+    def steps_per_iteration(self) -> int:
+        return self.num_envs * self.unroll_length
+
+    @property
+    def num_iterations(self) -> int:
+        return max(1, math.ceil(self.total_steps / self.steps_per_iteration))
+
+    @property
+    def minibatch_size(self) -> int:
+        return self.steps_per_iteration // self.num_minibatches
+
+    def gnn_spec(self) -> models.GNNSpec:
+        return models.GNNSpec(
+            hidden=self.hidden, kind_embed=self.kind_embed, prop_steps=self.prop_steps,
+            aggregation=self.aggregation, update=self.update,
+            message_passing=self.message_passing, output=self.output, value=self.value)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig fields {unknown}")
+        d = dict(d)
+        if "mlp_hidden" in d:
+            d["mlp_hidden"] = tuple(int(x) for x in d["mlp_hidden"])
+        return cls(**d)
+
+    def validate(self) -> None:
+        """``ValueError`` naming the first invalid field (checked before anything compiles)."""
+        if self.env not in envs.names():
+            raise ValueError(f"unknown environment {self.env!r}; known environments: "
+                             f"{', '.join(envs.names())}")
+        if self.model not in TRAINABLE_MODELS:
+            extra = " (the random baseline is evaluated, not trained)" \
+                if self.model == "random" else ""
+            raise ValueError(f"unknown model {self.model!r}{extra}; choose one of "
+                             f"{list(TRAINABLE_MODELS)}")
+        for name in ("total_steps", "num_envs", "unroll_length", "num_minibatches",
+                     "update_epochs", "max_episode_steps", "hidden"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.steps_per_iteration % self.num_minibatches:
+            raise ValueError(
+                f"num_envs * unroll_length = {self.steps_per_iteration} is not divisible into "
+                f"num_minibatches = {self.num_minibatches}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"unknown lr_schedule {self.lr_schedule!r}; choose one of "
+                             f"{list(LR_SCHEDULES)}")
+        if self.profile not in envs.PROFILES:
+            raise ValueError(f"unknown profile {self.profile!r}; choose one of "
+                             f"{sorted(envs.PROFILES)}")
+        if self.batch_mode not in envs.wrappers.BATCH_MODES:
+            raise ValueError(f"unknown batch_mode {self.batch_mode!r}; choose one of "
+                             f"{list(envs.wrappers.BATCH_MODES)}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        for name in ("learning_rate", "kl_target", "clip_eps", "max_grad_norm", "obs_clip"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.model in ("nervenet", "treenet"):
+            models.check_spec(self.gnn_spec())
+
+
+class Hyper(NamedTuple):
+    """Scalar hyperparameters that may be traced, so one program can vmap over them."""
+
+    learning_rate: jax.Array
+    entropy_coef: jax.Array
+    clip_eps: jax.Array
+    kl_target: jax.Array
+    run: jax.Array  # an integer label passed to the metrics callback (e.g. the seed index)
+
+    @classmethod
+    def from_config(cls, config: TrainConfig, run: int = 0) -> "Hyper":
+        return cls(jnp.float32(config.learning_rate), jnp.float32(config.entropy_coef),
+                   jnp.float32(config.clip_eps), jnp.float32(config.kl_target), jnp.int32(run))
+
+
+class TrainState(NamedTuple):
+    params: Any
+    opt_state: Any
+    obs_stats: RunningStats
+    env_state: envs.State
+    key: jax.Array
+    kl_coef: jax.Array
+    lr: jax.Array
+    iteration: jax.Array
+
+
+class Transition(NamedTuple):
+    obs: jax.Array  # raw observations
+    norm_obs: jax.Array
+    action: jax.Array
+    log_prob: jax.Array
+    mean: jax.Array
+    log_std: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    terminated: jax.Array
+    final_obs: jax.Array
+    ep_return: jax.Array
+    ep_length: jax.Array
+    ep_distance: jax.Array
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Setup:
+    """Everything static that ``train`` closes over: env, graph and network."""
+
+    config: TrainConfig
+    env: envs.MjxEnv
+    graph: graph_lib.AgentGraph
+    padded: graph_lib.PaddedGraph
+    network: models.Network
+    batched: envs.Batched
+
+
+def make_setup(config: TrainConfig) -> Setup:
+    """Build the env, its graph (the star graph for TreeNet) and the network."""
+    config.validate()
+    env = envs.make(config.env, profile=config.profile, max_steps=config.max_episode_steps)
+    graph = graph_lib.from_mjcf(env.mj_model, env.obs_spec, star=config.model == "treenet",
+                                name=config.env)
+    padded = graph_lib.pad(graph)
+    network = models.make_network(config.model, padded, config.gnn_spec(), config.mlp_hidden)
+    batched = envs.Batched(envs.AutoReset(env), config.batch_mode)
+    return Setup(config, env, graph, padded, network, batched)
+
+
+def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
+    return optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
+                       optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate))
+
+
+def _set_lr(opt_state: Any, lr: jax.Array) -> Any:
+    clip_state, adam_state = opt_state
+    hp = dict(adam_state.hyperparams, learning_rate=lr)
+    return (clip_state, adam_state._replace(hyperparams=hp))
+
+
+MetricsCallback = Callable[[int, int, dict[str, float]], None]
+
+
+def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
+               setup: Setup | None = None) -> Callable[..., tuple[TrainState, dict]]:
+    """A pure ``train(key, hyper=None) -> (final TrainState, per-iteration metrics)``.
+
+    ``callback(run, iteration, metrics)`` is called on the host after every iteration (once per
+    seed under ``vmap``); ``hyper`` (a ``Hyper``) overrides scalar hyperparameters.
+    """
+    setup = setup or make_setup(config)
+    cfg, net, benv = setup.config, setup.network, setup.batched
+    act_mask = setup.padded.act_mask.astype(jnp.float32)
+    n_act, n_envs, n_iter = setup.env.action_size, cfg.num_envs, cfg.num_iterations
+    optimizer = make_optimizer(cfg)
+
+    def observe(stats: RunningStats, obs: jax.Array) -> jax.Array:
+        return normalize(stats, obs, cfg.obs_clip) if cfg.normalize_observations else obs
+
+    def policy_step(params, stats, obs, key):
+        norm_obs = observe(stats, obs)
+        mean, log_std, value = net.apply(params, norm_obs)
+        action = distribution.sample(key, mean, log_std)
+        return norm_obs, action, distribution.log_prob(action, mean, log_std, act_mask), mean, \
+            log_std, value
+
+    def rollout(ts: TrainState) -> tuple[TrainState, Transition]:
+        def step(carry, _):
+            env_state, key = carry
+            key, k_act = jax.random.split(key)
+            obs = env_state.obs
+            norm_obs, action, logp, mean, log_std, value = policy_step(
+                ts.params, ts.obs_stats, obs, k_act)
+            nxt = benv.step(env_state, action[..., :n_act])
+            ep = nxt.info["episode"]
+            tr = Transition(obs, norm_obs, action, logp, mean, log_std, value,
+                            nxt.reward * cfg.reward_scale, nxt.done.astype(jnp.float32),
+                            nxt.terminated.astype(jnp.float32), nxt.info["final_obs"],
+                            ep["return"], ep["length"], ep["distance"])
+            return (nxt, key), tr
+
+        (env_state, key), traj = jax.lax.scan(step, (ts.env_state, ts.key), None,
+                                              length=cfg.unroll_length)
+        return ts._replace(env_state=env_state, key=key), traj
+
+    def sgd(ts: TrainState, batch: Batch, hyper: Hyper) -> tuple[TrainState, dict]:
+        loss_cfg = LossConfig(hyper.clip_eps, cfg.value_coef, hyper.entropy_coef,
+                              cfg.normalize_advantages)
+        grad_fn = jax.value_and_grad(
+            lambda p, mb: ppo_loss(net.apply, p, mb, act_mask, ts.kl_coef, loss_cfg),
+            has_aux=True)
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            perm = jax.random.permutation(key, cfg.steps_per_iteration)
+            shuffled = jax.tree_util.tree_map(
+                lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), batch)
+
+            def minibatch(carry, mb):
+                params, opt_state = carry
+                (_, info), grads = grad_fn(params, mb)
+                updates, opt_state = optimizer.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), info
+
+            return jax.lax.scan(minibatch, (params, opt_state), shuffled)
+
+        key, k_epochs = jax.random.split(ts.key)
+        opt_state = _set_lr(ts.opt_state, ts.lr)
+        (params, opt_state), infos = jax.lax.scan(
+            epoch, (ts.params, opt_state), jax.random.split(k_epochs, cfg.update_epochs))
+        info = jax.tree_util.tree_map(jnp.mean, infos)
+        last_kl = jnp.mean(infos["kl"][-1])
+        return ts._replace(params=params, opt_state=opt_state, key=key), dict(info, kl=last_kl)
+
+    def adapt(ts: TrainState, kl: jax.Array, hyper: Hyper) -> TrainState:
+        kl_coef = ts.kl_coef
+        if cfg.adaptive_kl_coef:
+            kl_coef = jnp.where(kl > 1.5 * hyper.kl_target, kl_coef * 2.0, kl_coef)
+            kl_coef = jnp.where(kl < hyper.kl_target / 1.5, kl_coef / 2.0, kl_coef)
+            kl_coef = jnp.clip(kl_coef, 1e-4, 100.0)
+        lr = ts.lr
+        if cfg.lr_schedule == "adaptive":
+            lr = jnp.where(kl > 2.0 * hyper.kl_target, lr / 2.0, lr)
+            lr = jnp.where(kl < hyper.kl_target / 2.0, lr * 1.5, lr)
+            lr = jnp.clip(lr, hyper.learning_rate * 1e-3, hyper.learning_rate * 10.0)
+        elif cfg.lr_schedule == "linear":
+            frac = 1.0 - (ts.iteration + 1.0) / n_iter
+            lr = hyper.learning_rate * jnp.maximum(frac, 0.0)
+        return ts._replace(kl_coef=kl_coef, lr=lr)
+
+    def iteration(ts: TrainState, hyper: Hyper) -> tuple[TrainState, dict]:
+        ts, traj = rollout(ts)
+        _, _, next_values = net.apply(ts.params, observe(ts.obs_stats, traj.final_obs))
+        adv, targets = gae(traj.reward, traj.value, next_values, traj.terminated, traj.done,
+                           cfg.gamma, cfg.gae_lambda)
+        flat = lambda x: x.reshape((-1,) + x.shape[2:])  # noqa: E731
+        batch = Batch(flat(traj.norm_obs), flat(traj.action), flat(traj.log_prob),
+                      flat(traj.mean), flat(traj.log_std), flat(adv), flat(targets))
+        ts, info = sgd(ts, batch, hyper)
+        lr_used = ts.lr
+        ts = adapt(ts, info["kl"], hyper)
+        if cfg.normalize_observations:
+            ts = ts._replace(obs_stats=update_stats(ts.obs_stats, traj.obs))
+        ts = ts._replace(iteration=ts.iteration + 1)
+        metrics = dict(info, **_episode_metrics(traj), learning_rate=lr_used,
+                       kl_coef=ts.kl_coef, env_steps=ts.iteration * cfg.steps_per_iteration,
+                       mean_reward=jnp.mean(traj.reward) / cfg.reward_scale)
+        if callback is not None:
+            jax.debug.callback(_host_callback(callback), hyper.run, ts.iteration, metrics)
+        return ts, metrics
+
+    def train(key: jax.Array, hyper: Hyper | None = None) -> tuple[TrainState, dict]:
+        hyper = hyper if hyper is not None else Hyper.from_config(cfg)
+        k_init, k_env, k_train = jax.random.split(key, 3)
+        params = net.init(k_init)
+        env_state = benv.reset(jax.random.split(k_env, n_envs))
+        opt_state = optimizer.init(params)
+        ts = TrainState(params, opt_state, init_stats(setup.padded.observation_size), env_state,
+                        k_train, jnp.float32(cfg.kl_coef), jnp.float32(hyper.learning_rate),
+                        jnp.int32(0))
+        if cfg.normalize_observations:
+            ts = ts._replace(obs_stats=update_stats(ts.obs_stats, env_state.obs))
+        return jax.lax.scan(lambda t, _: iteration(t, hyper), ts, None, length=n_iter)
+
+    return train
+
+
+def _episode_metrics(traj: Transition) -> dict[str, jax.Array]:
+    """Statistics of the episodes that finished during a rollout (NaN when none did)."""
+    done = traj.done
+    count = jnp.sum(done)
+    safe = jnp.maximum(count, 1.0)
+    nan = jnp.float32(jnp.nan)
+
+    def mean(x):
+        return jnp.where(count > 0, jnp.sum(x * done) / safe, nan)
+
+    return {
+        "episodes": count,
+        "episode_return": mean(traj.ep_return),
+        "episode_return_max": jnp.where(count > 0, jnp.max(jnp.where(done > 0, traj.ep_return,
+                                                                     -jnp.inf)), nan),
+        "episode_length": mean(traj.ep_length.astype(jnp.float32)),
+        "episode_distance": mean(traj.ep_distance),
+    }
+
+
+def _host_callback(callback: MetricsCallback) -> Callable:
+    def host(run, it, metrics):
+        callback(int(run), int(it), {k: float(v) for k, v in metrics.items()})
+
+    return host
