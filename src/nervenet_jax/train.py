@@ -219,7 +219,7 @@ MetricsCallback = Callable[[int, int, dict[str, float]], None]
 
 def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
                setup: Setup | None = None) -> Callable[..., tuple[TrainState, dict]]:
-    """A pure ``train(key, hyper=None) -> (final TrainState, per-iteration metrics)``.
+    """A pure ``train(key, hyper=None, init=None) -> (final TrainState, metrics per iteration)``.
 
     ``callback(run, iteration, metrics)`` is called on the host after every iteration (once per
     seed under ``vmap``); ``hyper`` (a ``Hyper``) overrides scalar hyperparameters.
@@ -325,16 +325,20 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
             jax.debug.callback(_host_callback(callback), hyper.run, ts.iteration, metrics)
         return ts, metrics
 
-    def train(key: jax.Array, hyper: Hyper | None = None) -> tuple[TrainState, dict]:
+    def train(key: jax.Array, hyper: Hyper | None = None,
+              init: tuple[Any, RunningStats] | None = None) -> tuple[TrainState, dict]:
+        """One run from ``key``; ``init=(params, obs_stats)`` fine-tunes from a checkpoint."""
         hyper = hyper if hyper is not None else Hyper.from_config(cfg)
         k_init, k_env, k_train = jax.random.split(key, 3)
-        params = net.init(k_init)
+        params = net.init(k_init) if init is None else init[0]
         env_state = benv.reset(jax.random.split(k_env, n_envs))
         opt_state = optimizer.init(params)
         ts = TrainState(params, opt_state, init_stats(setup.padded.observation_size), env_state,
                         k_train, jnp.float32(cfg.kl_coef), jnp.float32(hyper.learning_rate),
                         jnp.int32(0))
-        if cfg.normalize_observations:
+        if init is not None:
+            ts = ts._replace(obs_stats=init[1])
+        elif cfg.normalize_observations:
             ts = ts._replace(obs_stats=update_stats(ts.obs_stats, env_state.obs))
         return jax.lax.scan(lambda t, _: iteration(t, hyper), ts, None, length=n_iter)
 

@@ -1,0 +1,200 @@
+"""Benchmarks: raw env stepping and end-to-end training throughput, as JSON records.
+
+Each configuration (env, model, physics profile, batch size, number of seeds) gives one record
+with the device name as the driver reports it. ``render`` turns a folder of records into the
+tables of ``docs/benchmarks.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+
+from nervenet_jax import envs
+from nervenet_jax.train import Hyper, TrainConfig, make_setup, make_train
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchPlan:
+    envs: tuple[str, ...] = ("CentipedeSix",)
+    models: tuple[str, ...] = ("nervenet",)
+    profiles: tuple[str, ...] = ("fast",)
+    num_envs: tuple[int, ...] = (256,)
+    seeds: tuple[int, ...] = (1,)
+    unroll_length: int = 32
+    iterations: int = 3
+    raw_steps: int = 64
+    skip_train: bool = False
+    batch_mode: str = "auto"
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "BenchPlan":
+        split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
+        return cls(envs=split(args.envs), models=split(args.models),
+                   profiles=split(args.profiles),
+                   num_envs=tuple(int(float(x)) for x in split(args.num_envs)),
+                   seeds=tuple(int(x) for x in split(args.seeds)),
+                   unroll_length=args.unroll_length, iterations=args.iterations,
+                   raw_steps=args.raw_steps, skip_train=args.skip_train,
+                   batch_mode=args.batch_mode)
+
+
+def add_bench_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--envs", default="CentipedeSix", help="comma-separated environments")
+    p.add_argument("--models", default="nervenet", help="comma-separated models")
+    p.add_argument("--profiles", default="fast", help="comma-separated physics profiles")
+    p.add_argument("--num-envs", default="256", help="comma-separated batch sizes")
+    p.add_argument("--seeds", default="1", help="comma-separated numbers of vmapped seeds")
+    p.add_argument("--unroll-length", type=int, default=32)
+    p.add_argument("--iterations", type=int, default=3, help="training iterations timed")
+    p.add_argument("--raw-steps", type=int, default=64, help="env steps timed for raw stepping")
+    p.add_argument("--skip-train", action="store_true", help="raw env stepping only")
+    p.add_argument("--batch-mode", default="auto", choices=["auto", "vmap", "map"])
+    p.add_argument("--out", default="benchmarks/results", help="folder for the JSON records")
+
+
+def device_name() -> str:
+    d = jax.devices()[0]
+    return d.device_kind if d.platform != "cpu" else f"cpu ({platform.processor() or 'x86_64'})"
+
+
+def peak_memory() -> int | None:
+    stats = jax.devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use")
+
+
+def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
+                 batch_mode: str = "auto") -> dict[str, float]:
+    """Env steps/s under uniform random actions, and the compile time of the stepping loop."""
+    env = envs.make(env_name, profile=profile)
+    batched = envs.Batched(envs.AutoReset(env), batch_mode)
+
+    def run(key):
+        state = batched.reset(jax.random.split(key, num_envs))
+
+        def body(carry, _):
+            s, k = carry
+            k, sub = jax.random.split(k)
+            a = jax.random.uniform(sub, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
+            s = batched.step(s, a)
+            return (s, k), s.reward
+
+        (_, _), rewards = jax.lax.scan(body, (state, key), None, length=steps)
+        return rewards
+
+    t0 = time.perf_counter()
+    fn = jax.jit(run).lower(jax.random.PRNGKey(0)).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(fn(jax.random.PRNGKey(1)))  # warm
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(jax.random.PRNGKey(2)))
+    wall = time.perf_counter() - t0
+    return {"raw_env_steps_per_s": num_envs * steps / wall, "raw_compile_s": compile_s,
+            "batch_mode": batched.mode}
+
+
+def training(config: TrainConfig, seeds: int) -> dict[str, float]:
+    """End-to-end training steps/s (rollout + PPO update) and compile time, ``seeds`` at once."""
+    setup = make_setup(config)
+    train = make_train(config, None, setup)
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in range(seeds)])
+    base = Hyper.from_config(config)
+    hyper = Hyper(*(jnp.full((seeds,), x) for x in base[:-1]), run=jnp.arange(seeds))
+    t0 = time.perf_counter()
+    fn = jax.jit(jax.vmap(train)).lower(keys, hyper).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(fn(keys, hyper))  # warm
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(keys, hyper))
+    wall = time.perf_counter() - t0
+    steps = config.num_iterations * config.steps_per_iteration * seeds
+    return {"train_env_steps_per_s": steps / wall, "compile_s": compile_s, "train_wall_s": wall}
+
+
+def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> list[dict]:
+    """Every configuration of ``plan``; one JSON record each, written to ``out_dir``."""
+    records = []
+    device = device_name()
+    for env_name in plan.envs:
+        for profile in plan.profiles:
+            for n in plan.num_envs:
+                raw = raw_stepping(env_name, profile, n, plan.raw_steps, plan.batch_mode)
+                models = () if plan.skip_train else plan.models
+                if not models:
+                    records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
+                one_seed_wall: dict[str, float] = {}
+                for model in models:
+                    for s in plan.seeds:
+                        cfg = TrainConfig(env=env_name, model=model, num_envs=n,
+                                          unroll_length=plan.unroll_length,
+                                          total_steps=n * plan.unroll_length * plan.iterations,
+                                          profile=profile, batch_mode=plan.batch_mode,
+                                          num_minibatches=4, update_epochs=4)
+                        tr = training(cfg, s)
+                        if s == 1:
+                            one_seed_wall[model] = tr["train_wall_s"]
+                        if s > 1 and model in one_seed_wall:
+                            tr["wall_ratio_vs_one_seed"] = tr["train_wall_s"] / one_seed_wall[model]
+                        tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / \
+                            raw["raw_env_steps_per_s"]
+                        records.append(_record(device, env_name, model, profile, n, s, raw, tr,
+                                               cfg))
+                        if out_dir is not None:
+                            _write(records[-1], out_dir)
+                if not models and out_dir is not None:
+                    _write(records[-1], out_dir)
+    return records
+
+
+def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
+            raw: dict, tr: dict, cfg: TrainConfig | None = None) -> dict[str, Any]:
+    rec = {"device": device, "env": env, "model": model, "profile": profile, "num_envs": n,
+           "seeds": seeds, **raw, **tr, "peak_memory_bytes": peak_memory(),
+           "jax": jax.__version__, "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    if cfg is not None:
+        rec["unroll_length"] = cfg.unroll_length
+        rec["update_epochs"] = cfg.update_epochs
+        rec["num_minibatches"] = cfg.num_minibatches
+    return rec
+
+
+def _write(record: dict, out_dir: str | Path) -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    dev = "".join(c if c.isalnum() else "-" for c in record["device"]).strip("-").lower()
+    name = (f"{dev}_{record['env']}_{record['model']}_{record['profile']}_"
+            f"n{record['num_envs']}_s{record['seeds']}.json")
+    path = out / name
+    path.write_text(json.dumps(record, indent=1))
+    return path
+
+
+def load_records(folder: str | Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(Path(folder).glob("*.json"))]
+
+
+def render(records: Sequence[dict]) -> str:
+    """A markdown table of records (one row each)."""
+    cols = ["device", "env", "model", "profile", "num_envs", "seeds", "raw_env_steps_per_s",
+            "train_env_steps_per_s", "train_over_raw", "wall_ratio_vs_one_seed", "compile_s",
+            "peak_memory_bytes"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in records:
+        cells = []
+        for c in cols:
+            v = r.get(c)
+            if isinstance(v, float):
+                v = f"{v:,.2f}" if v < 100 else f"{v:,.0f}"
+            elif isinstance(v, int) and c == "peak_memory_bytes":
+                v = f"{v / 2**30:.2f} GiB"
+            cells.append("" if v is None else str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

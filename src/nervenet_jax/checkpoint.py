@@ -1,0 +1,114 @@
+"""Checkpoints: parameters, observation normaliser, graph description and config in one file.
+
+A checkpoint is a single ``checkpoint.npz`` (NumPy arrays by pytree path plus a JSON ``meta``
+entry), written to a temporary file and renamed into place, so an interrupted run never leaves
+a half-written checkpoint. Loading rebuilds the network from the stored config and fills it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from nervenet_jax.ppo import RunningStats
+from nervenet_jax.train import TrainConfig, make_setup
+
+FILENAME = "checkpoint.npz"
+FORMAT_VERSION = 1
+
+
+class Checkpoint(NamedTuple):
+    config: TrainConfig
+    params: Any
+    obs_stats: RunningStats
+    meta: dict[str, Any]
+
+
+def _path_key(path: tuple) -> str:
+    return "/".join(str(getattr(p, "key", getattr(p, "idx", p))) for p in path)
+
+
+def _flatten(prefix: str, tree: Any) -> dict[str, np.ndarray]:
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return {f"{prefix}/{_path_key(path)}": np.asarray(leaf) for path, leaf in leaves}
+
+
+def save(directory: str | os.PathLike, config: TrainConfig, params: Any,
+         obs_stats: RunningStats, graph: dict | None = None, **extra: Any) -> Path:
+    """Write ``directory/checkpoint.npz`` atomically; returns its path."""
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"format": FORMAT_VERSION, "config": config.to_dict(), "graph": graph, **extra}
+    arrays = {**_flatten("params", params), **_flatten("obs_stats", obs_stats._asdict()),
+              "meta": np.array(json.dumps(meta))}
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    target = out / FILENAME
+    fd, tmp = tempfile.mkstemp(dir=out, prefix=".checkpoint-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buffer.getvalue())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return target
+
+
+def resolve(path: str | os.PathLike) -> Path:
+    """The checkpoint file of a run directory, a checkpoint directory or a file path."""
+    p = Path(path)
+    if p.is_file():
+        return p
+    for candidate in (p / FILENAME, p / "best" / FILENAME):
+        if candidate.is_file():
+            return candidate
+    seeds = sorted(p.glob(f"seed*/{FILENAME}"))
+    if seeds:
+        return seeds[0]
+    raise ValueError(f"no checkpoint found at {path} (expected {FILENAME} in it, or a run "
+                     "directory written by 'nervenet-jax train')")
+
+
+def load(path: str | os.PathLike) -> Checkpoint:
+    """Read a checkpoint; ``ValueError`` if it is missing or not one of ours."""
+    file = resolve(path)
+    try:
+        with np.load(file, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        meta = json.loads(str(arrays.pop("meta")))
+    except Exception as err:
+        raise ValueError(f"{file} is not a readable nervenet-jax checkpoint: {err}") from None
+    if meta.get("format") != FORMAT_VERSION:
+        raise ValueError(f"{file}: checkpoint format {meta.get('format')} is not supported "
+                         f"(this version reads format {FORMAT_VERSION})")
+    config = TrainConfig.from_dict(meta["config"])
+    setup = make_setup(config)
+    template = setup.network.init(jax.random.PRNGKey(0))
+    params = _fill(template, "params", arrays, file)
+    stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
+                            for k in RunningStats._fields})
+    return Checkpoint(config, params, stats, meta)
+
+
+def _fill(template: Any, prefix: str, arrays: dict[str, np.ndarray], file: Path) -> Any:
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    filled = []
+    for path, leaf in leaves:
+        key = f"{prefix}/{_path_key(path)}"
+        if key not in arrays or arrays[key].shape != np.shape(leaf):
+            raise ValueError(f"{file}: parameter {key} is missing or has the wrong shape; the "
+                             "checkpoint does not match its own config")
+        filled.append(jnp.asarray(arrays[key]))
+    return jax.tree_util.tree_unflatten(treedef, filled)

@@ -1,0 +1,341 @@
+"""The ``nervenet-jax`` command line: train, evaluate, transfer, plot, graph, envs, assets, bench."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+import typing
+from pathlib import Path
+from typing import Any, Sequence
+
+from nervenet_jax.train import TrainConfig
+
+
+class UsageError(ValueError):
+    """A bad argument, reported as one line with exit code 2."""
+
+
+# -- defaults sized to the machine ------------------------------------------------------------
+def default_config(backend: str) -> TrainConfig:
+    """The embedded default run: NerveNet on CentipedeFour, sized to the backend."""
+    if backend == "gpu":
+        return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=20_000_000,
+                           num_envs=2048, unroll_length=32, num_minibatches=8,
+                           update_epochs=4, profile="fast")
+    return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=120_000, num_envs=16,
+                       unroll_length=64, num_minibatches=4, update_epochs=4, profile="fast",
+                       prop_steps=2)
+
+
+# -- argument plumbing -------------------------------------------------------------------------
+def _number(text: str) -> int:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if value != int(value):
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}")
+    return int(value)
+
+
+def _int_tuple(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers: {text!r}") from None
+
+
+def add_config_flags(parser: argparse.ArgumentParser) -> None:
+    """One ``--flag`` per ``TrainConfig`` field (default: the embedded default's value)."""
+    hints = typing.get_type_hints(TrainConfig)
+    group = parser.add_argument_group("training configuration (TrainConfig fields)")
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        hint = hints[f.name]
+        if hint is bool:
+            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
+                               default=None)
+        elif hint is int:
+            group.add_argument(flag, dest=f.name, type=_number, default=None, metavar="N")
+        elif hint is float:
+            group.add_argument(flag, dest=f.name, type=float, default=None, metavar="X")
+        elif hint == tuple[int, ...]:
+            group.add_argument(flag, dest=f.name, type=_int_tuple, default=None,
+                               metavar="A,B")
+        else:
+            group.add_argument(flag, dest=f.name, default=None, metavar="NAME")
+
+
+def config_from_args(args: argparse.Namespace, backend: str) -> TrainConfig:
+    base = default_config(backend)
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
+             if getattr(args, f.name, None) is not None}
+    if "env" in given and "model" not in given:
+        given.setdefault("model", base.model)
+    cfg = dataclasses.replace(base, **given)
+    cfg.validate()
+    return cfg
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise UsageError(f"--seeds takes comma-separated integers, got {text!r}") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise UsageError(f"--seeds needs distinct integers, got {text!r}")
+    return seeds
+
+
+# -- commands ----------------------------------------------------------------------------------
+def cmd_train(args: argparse.Namespace) -> int:
+    import jax
+
+    from nervenet_jax.runner import run_training
+
+    backend = jax.default_backend()
+    cfg = config_from_args(args, backend)
+    seeds = _seeds(args.seeds)
+    out = Path(args.out or f"runs/{cfg.env}-{cfg.model}-{time.strftime('%Y%m%d-%H%M%S')}")
+    print(f"nervenet-jax train on {jax.devices()[0].device_kind} ({backend}), seeds {seeds}")
+    print(json.dumps(cfg.to_dict(), indent=None))
+    print(f"{cfg.num_iterations} iterations of {cfg.steps_per_iteration} env steps per seed; "
+          f"writing {out}")
+    bar = _progress(cfg.num_iterations * len(seeds), args.no_progress)
+    latest: dict[int, float] = {}
+
+    def on_row(seed: int, row: dict) -> None:
+        if row.get("episode_return") is not None:
+            latest[seed] = row["episode_return"]
+        if bar is not None:
+            ret = sum(latest.values()) / len(latest) if latest else float("nan")
+            bar.set_postfix(ret=f"{ret:.1f}", steps_s=f"{row['steps_per_s']:.0f}")
+            bar.update(1)
+        elif row["iteration"] % max(1, cfg.num_iterations // 20) == 0:
+            print(f"seed {seed} iter {row['iteration']} steps {int(row['env_steps'])} "
+                  f"return {row.get('episode_return')} steps/s {row['steps_per_s']:.0f}",
+                  flush=True)
+
+    def on_compiled(seconds: float) -> None:
+        print(f"compiled the whole training program in {seconds:.1f} s", flush=True)
+
+    result = run_training(cfg, seeds, out, on_row, on_compiled)
+    if bar is not None:
+        bar.close()
+    finals = {s: round(v["final_return"], 2) for s, v in result["seeds"].items()}
+    total = cfg.num_iterations * cfg.steps_per_iteration * len(seeds)
+    print(f"done in {result['wall_s']:.1f} s ({total / result['wall_s']:.0f} env steps/s over "
+          f"all seeds); final return by seed {finals}; best seed {result['best_seed']}")
+    print(f"checkpoints: {out}/seed*/checkpoint.npz, best: {out}/best/checkpoint.npz")
+    return 0
+
+
+def _progress(total: int, disabled: bool):
+    if disabled or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="it", dynamic_ncols=True)
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from nervenet_jax import checkpoint, evaluate
+
+    if args.checkpoint == "random":
+        if not args.env:
+            raise UsageError("evaluating the random policy needs --env NAME")
+        policy = evaluate.random_policy(args.env, args.profile or "faithful", args.max_steps)
+    else:
+        ckpt = checkpoint.load(args.checkpoint)
+        policy = evaluate.policy_for(ckpt, args.env, args.transfer, args.profile,
+                                     args.max_steps)
+    result = evaluate.evaluate(policy, args.episodes, args.deterministic, args.seed)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{result['model']} on {result['env']} ({result['profile']} physics, "
+              f"{result['episodes']} episodes{', deterministic' if args.deterministic else ''})")
+        print(f"  reward   mean {result['reward_mean']:.1f}  std {result['reward_std']:.1f}  "
+              f"max {result['reward_max']:.1f}")
+        print(f"  distance mean {result['distance_mean']:.2f}  std {result['distance_std']:.2f}"
+              f"   length mean {result['length_mean']:.1f} steps")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from nervenet_jax.plotting import plot_runs
+
+    out = plot_runs(args.runs, args.out, args.metric)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    from nervenet_jax import assets, graph as graph_lib
+
+    models = assets.all_models()
+    source = models.get(args.source, args.source)
+    if args.source not in models and not Path(args.source).exists() and \
+            not args.source.lstrip().startswith("<"):
+        raise UsageError(f"{args.source!r} is neither a known environment nor an MJCF file; "
+                         f"known environments: {', '.join(models)}")
+    obs_spec = graph_lib.ObsSpec(2, cfrc_ext=not args.source.startswith("Snake"))
+    g = graph_lib.from_mjcf(source, obs_spec, star=args.star,
+                            name=args.source if args.source in models else None)
+    if args.json:
+        print(json.dumps(g.to_dict()))
+    else:
+        print(f"{g.name}: {g.num_nodes} nodes, {g.num_edges // 2} undirected edges, "
+              f"observation {g.observation_size}, actions {g.action_size}")
+        print(f"kinds: {', '.join(g.kinds)}")
+        for i, (n, t, k, o) in enumerate(zip(g.node_names, g.node_types, g.node_kinds,
+                                             g.node_obs)):
+            acts = [a for a, node in enumerate(g.actuated_nodes) if node == i]
+            print(f"  {i:3d} {n:<22} {t:<5} kind={k:<12} obs={len(o):<3} actuators={acts}")
+        print("edges: " + " ".join(f"{g.node_names[s]}-{g.node_names[r]}"
+                                   for s, r in g.edges if s < r))
+    if args.plot:
+        from nervenet_jax.plotting import plot_graph
+
+        print(f"wrote {plot_graph(g, args.plot)}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def cmd_envs(args: argparse.Namespace) -> int:
+    import mujoco
+
+    from nervenet_jax import assets, envs, graph as graph_lib
+
+    rows = []
+    for name, xml in assets.all_models().items():
+        m = mujoco.MjModel.from_xml_string(xml)
+        spec = graph_lib.ObsSpec(2, cfrc_ext=envs.family(name) != "Snake")
+        rows.append({"name": name, "family": envs.family(name), "observation_size":
+                     spec.size(m), "action_size": int(m.nu), "bodies": int(m.nbody)})
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        print(f"{'environment':<22}{'obs':>6}{'act':>6}{'bodies':>8}")
+        for r in rows:
+            print(f"{r['name']:<22}{r['observation_size']:>6}{r['action_size']:>6}"
+                  f"{r['bodies']:>8}")
+    return 0
+
+
+def cmd_assets(args: argparse.Namespace) -> int:
+    from nervenet_jax.assets import write_assets
+
+    paths = write_assets(args.out)
+    print(f"wrote {len(paths)} models to {args.out}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from nervenet_jax import bench
+
+    records = bench.run(bench.BenchPlan.from_args(args), out_dir=args.out)
+    for r in records:
+        print(json.dumps(r))
+    return 0
+
+
+def cmd_transfer(args: argparse.Namespace) -> int:
+    from nervenet_jax import transfer
+
+    targets = [t for t in args.to.split(",") if t]
+    table = transfer.run(args.source, targets, models=args.models, episodes=args.episodes,
+                         finetune_steps=args.finetune_steps, out=args.out, seed=args.seed,
+                         profile=args.profile, max_steps=args.max_steps)
+    print(json.dumps(table, indent=1))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="nervenet-jax", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train with PPO (no flags: the embedded default)")
+    t.add_argument("--seeds", default="0", help="comma-separated seeds, trained at once by vmap")
+    t.add_argument("--out", help="run directory (default runs/ENV-MODEL-TIME)")
+    t.add_argument("--no-progress", action="store_true", help="print lines, no progress bar")
+    add_config_flags(t)
+    t.set_defaults(fn=cmd_train)
+
+    e = sub.add_parser("evaluate", help="evaluate a checkpoint (or 'random') on an env")
+    e.add_argument("checkpoint", help="run directory, checkpoint directory or file, or 'random'")
+    e.add_argument("--env", help="environment (default: the one it was trained on)")
+    e.add_argument("--episodes", type=_number, default=100)
+    e.add_argument("--deterministic", action="store_true", help="act with the policy mean")
+    e.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")
+    e.add_argument("--profile", choices=["faithful", "fast"], help="physics (default: faithful "
+                   "for random, the checkpoint's training profile otherwise)")
+    e.add_argument("--max-steps", type=_number, default=1000, help="episode time limit")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.set_defaults(fn=cmd_evaluate)
+
+    tr = sub.add_parser("transfer", help="zero-shot (and fine-tuned) transfer of a checkpoint")
+    tr.add_argument("--from", dest="source", required=True, help="checkpoint or run directory")
+    tr.add_argument("--to", required=True, help="comma-separated target environments")
+    tr.add_argument("--models", default=None, help="transfer schemes: for MLP checkpoints "
+                    "mlpaa,mlpp (default both); ignored for NerveNet/TreeNet")
+    tr.add_argument("--episodes", type=_number, default=100)
+    tr.add_argument("--finetune-steps", type=_number, default=0)
+    tr.add_argument("--profile", choices=["faithful", "fast"], default="faithful")
+    tr.add_argument("--max-steps", type=_number, default=1000)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--out", help="directory for the table (transfer.json) and fine-tune runs")
+    tr.set_defaults(fn=cmd_transfer)
+
+    pl = sub.add_parser("plot", help="learning curves of runs, mean and spread over seeds")
+    pl.add_argument("runs", nargs="+")
+    pl.add_argument("--out", default="curve.png")
+    pl.add_argument("--metric", default="episode_return")
+    pl.set_defaults(fn=cmd_plot)
+
+    g = sub.add_parser("graph", help="the agent graph of an environment or an MJCF file")
+    g.add_argument("source", metavar="NAME_OR_XML")
+    g.add_argument("--json", action="store_true")
+    g.add_argument("--plot", metavar="OUT.png")
+    g.add_argument("--star", action="store_true", help="the TreeNet star graph")
+    g.set_defaults(fn=cmd_graph)
+
+    en = sub.add_parser("envs", help="list the environments")
+    en.add_argument("--json", action="store_true")
+    en.set_defaults(fn=cmd_envs)
+
+    a = sub.add_parser("assets", help="write the generated MJCF models")
+    a.add_argument("--out", default="assets/mjcf")
+    a.set_defaults(fn=cmd_assets)
+
+    b = sub.add_parser("bench", help="benchmark env stepping and training; writes records")
+    from nervenet_jax.bench import add_bench_flags
+
+    add_bench_flags(b)
+    b.set_defaults(fn=cmd_bench)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.fn(args) or 0)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"nervenet-jax {args.command}: error: {' '.join(str(err).split())}",
+              file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"nervenet-jax {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _run() -> Any:
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    _run()

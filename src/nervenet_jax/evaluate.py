@@ -1,0 +1,136 @@
+"""Evaluating checkpoints, on their own agent or zero-shot on another of the same family."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from nervenet_jax import envs, graph as graph_lib, models
+from nervenet_jax.checkpoint import Checkpoint
+from nervenet_jax.models import Network
+from nervenet_jax.ppo import RunningStats, normalize
+from nervenet_jax.train import make_setup
+
+
+class Policy(NamedTuple):
+    """A network, its parameters and observation normaliser, ready for one environment."""
+
+    env: envs.MjxEnv
+    network: Network
+    params: Any
+    obs_stats: RunningStats | None
+    obs_clip: float
+    model: str
+
+
+def random_policy(env_name: str, profile: str = "faithful", max_steps: int = 1000) -> Policy:
+    """The uniform-random baseline on ``env_name``."""
+    env = envs.make(env_name, profile=profile, max_steps=max_steps)
+    padded = graph_lib.pad(env.graph)
+    net = models.make_network("random", padded)
+    return Policy(env, net, net.init(jax.random.PRNGKey(0)), None, 5.0, "random")
+
+
+def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | None = None,
+               profile: str | None = None, max_steps: int = 1000) -> Policy:
+    """The checkpoint's policy on ``env_name`` (default: its own env), transferred if needed.
+
+    NerveNet and TreeNet reuse their weights on any agent of the family (new nodes reuse the
+    weights of their kind); an MLP on another agent needs ``transfer='mlpaa'`` or ``'mlpp'``.
+    """
+    cfg = ckpt.config
+    env_name = env_name or cfg.env
+    profile = profile or cfg.profile
+    src = make_setup(cfg)
+    env = envs.make(env_name, profile=profile, max_steps=max_steps)
+    if env_name == cfg.env:
+        return Policy(env, src.network, ckpt.params, ckpt.obs_stats, cfg.obs_clip, cfg.model)
+    if envs.family(env_name).replace("Cp", "") != envs.family(cfg.env).replace("Cp", ""):
+        raise ValueError(f"a {cfg.env} checkpoint cannot drive {env_name}: transfer works "
+                         "within one family of agents (Centipede/CpCentipede, or Snake)")
+    if cfg.model == "mlp" and transfer is None:
+        raise ValueError(f"an MLP checkpoint trained on {cfg.env} cannot run {env_name} as it is "
+                         "(different observation and action sizes): pass --transfer mlpaa or "
+                         "--transfer mlpp")
+    dst_graph = graph_lib.from_mjcf(env.mj_model, env.obs_spec, star=cfg.model == "treenet",
+                                    name=env_name)
+    padded = graph_lib.pad(dst_graph, kinds=src.padded.kinds)
+    net = models.make_network(cfg.model, padded, cfg.gnn_spec(), cfg.mlp_hidden)
+    template = net.init(jax.random.PRNGKey(1))
+    params = models.transfer_params(cfg.model, ckpt.params, template, src.graph, dst_graph,
+                                    transfer or "mlpaa")
+    obs_map = models.transfer.observation_map(src.graph, dst_graph)
+    valid = jnp.asarray(obs_map >= 0)
+    idx = np.where(obs_map >= 0, obs_map, 0)
+    stats = RunningStats(jnp.where(valid, ckpt.obs_stats.mean[idx], 0.0),
+                         jnp.where(valid, ckpt.obs_stats.var[idx], 1.0), ckpt.obs_stats.count)
+    return Policy(env, net, params, stats, cfg.obs_clip, cfg.model)
+
+
+def make_rollout(policy: Policy, episodes: int, deterministic: bool = False,
+                 batch_mode: str = "auto"):
+    """A jitted ``run(key, params, obs_stats) -> per-episode (return, length, distance)``.
+
+    Runs ``episodes`` environments side by side until each one's first episode ends.
+    """
+    env, net = policy.env, policy.network
+    batched = envs.Batched(env, batch_mode)
+    n_act = env.action_size
+
+    def act(params, stats, obs, key):
+        if stats is not None:
+            obs = normalize(stats, obs, policy.obs_clip)
+        mean, log_std, _ = net.apply(params, obs)
+        mean, log_std = mean[..., :n_act], log_std[..., :n_act]
+        if net.uniform:
+            return jax.random.uniform(key, mean.shape, minval=-1.0, maxval=1.0)
+        if deterministic:
+            return mean
+        return mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+
+    def run(key, params, stats):
+        k_reset, k_run = jax.random.split(key)
+        state = batched.reset(jax.random.split(k_reset, episodes))
+        zeros = jnp.zeros(episodes)
+        carry0 = (state, k_run, jnp.ones(episodes, bool), zeros, zeros, zeros, jnp.int32(0))
+
+        def cond(c):
+            return jnp.any(c[2]) & (c[6] < env.max_steps)
+
+        def body(c):
+            state, key, alive, ret, length, dist, t = c
+            key, sub = jax.random.split(key)
+            nxt = batched.step(state, act(params, stats, state.obs, sub))
+            ret = ret + jnp.where(alive, nxt.reward, 0.0)
+            length = length + alive
+            dist = jnp.where(alive, nxt.metrics["distance"], dist)
+            return nxt, key, alive & ~nxt.done, ret, length, dist, t + 1
+
+        _, _, _, ret, length, dist, _ = jax.lax.while_loop(cond, body, carry0)
+        return ret, length, dist
+
+    return jax.jit(run)
+
+
+def summarize(ret: np.ndarray, length: np.ndarray, dist: np.ndarray) -> dict[str, float]:
+    ret, length, dist = (np.asarray(x, np.float64) for x in (ret, length, dist))
+    return {"reward_mean": float(ret.mean()), "reward_std": float(ret.std()),
+            "reward_max": float(ret.max()), "length_mean": float(length.mean()),
+            "distance_mean": float(dist.mean()), "distance_std": float(dist.std()),
+            "episodes": int(ret.shape[0])}
+
+
+def evaluate(policy: Policy, episodes: int = 100, deterministic: bool = False, seed: int = 0,
+             batch_mode: str = "auto") -> dict[str, float]:
+    """Average, std and max episode reward, running length and distance over ``episodes``."""
+    if episodes <= 0:
+        raise ValueError(f"episodes must be positive, got {episodes}")
+    run = make_rollout(policy, episodes, deterministic, batch_mode)
+    ret, length, dist = run(jax.random.PRNGKey(seed), policy.params, policy.obs_stats)
+    out = summarize(np.asarray(ret), np.asarray(length), np.asarray(dist))
+    out.update(env=policy.env.name, model=policy.model, profile=policy.env.profile,
+               deterministic=deterministic)
+    return out

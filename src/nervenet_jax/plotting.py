@@ -1,0 +1,128 @@
+"""Pictures: agent graphs (like the paper's appendix B) and learning curves over seeds."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from nervenet_jax.graph import AgentGraph
+
+TYPE_COLOURS = {"root": "#d62728", "joint": "#1f77b4", "body": "#2ca02c"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def graph_layout(g: AgentGraph) -> np.ndarray:
+    """Tree layout: x by hop distance from node 0, y spreading the nodes of each level."""
+    adj: dict[int, list[int]] = {i: [] for i in range(g.num_nodes)}
+    for s, r in g.edges:
+        adj[int(s)].append(int(r))
+    start = g.num_nodes - 1 if g.star else 0
+    depth = {start: 0}
+    queue = deque([start])
+    while queue:
+        n = queue.popleft()
+        for m in adj[n]:
+            if m not in depth:
+                depth[m] = depth[n] + 1
+                queue.append(m)
+    levels: dict[int, list[int]] = {}
+    for n in range(g.num_nodes):
+        levels.setdefault(depth.get(n, 0), []).append(n)
+    pos = np.zeros((g.num_nodes, 2))
+    for d, nodes in levels.items():
+        for k, n in enumerate(nodes):
+            pos[n] = (d, (len(nodes) - 1) / 2.0 - k)
+    return pos
+
+
+def plot_graph(g: AgentGraph, out: str | Path) -> Path:
+    """Draw ``g`` (nodes coloured by type, labelled by name) into a PNG."""
+    plt = _pyplot()
+    pos = graph_layout(g)
+    height = max(3.0, 0.45 * max(np.ptp(pos[:, 1]) + 1, 1))
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.8 * (pos[:, 0].max() + 1)), height))
+    for s, r in g.edges:
+        if s < r:
+            ax.plot(*pos[[s, r]].T, color="#999999", lw=1, zorder=1)
+    for t, colour in TYPE_COLOURS.items():
+        idx = [i for i, nt in enumerate(g.node_types) if nt == t]
+        if idx:
+            ax.scatter(pos[idx, 0], pos[idx, 1], s=260, color=colour, label=t, zorder=2)
+    actuated = set(int(n) for n in g.actuated_nodes)
+    for i, name in enumerate(g.node_names):
+        ax.annotate(name + ("" if i in actuated or g.node_types[i] != "joint" else " (passive)"),
+                    pos[i], xytext=(6, 6), textcoords="offset points", fontsize=7)
+    ax.set_title(f"{g.name}: {g.num_nodes} nodes, {g.num_edges // 2} edges")
+    ax.legend(loc="best", fontsize=8)
+    ax.axis("off")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def read_metrics(run: str | Path) -> dict[str, list[dict]]:
+    """Per-seed metric records of a run directory (``seed*/metrics.jsonl``)."""
+    run = Path(run)
+    files = sorted(run.glob("seed*/metrics.jsonl")) or sorted(run.glob("metrics.jsonl"))
+    if not files:
+        raise ValueError(f"no metrics found in {run} (expected seed*/metrics.jsonl, as written "
+                         "by 'nervenet-jax train')")
+    out = {}
+    for f in files:
+        rows = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+        out[f.parent.name if f.parent != run else "seed0"] = rows
+    return out
+
+
+def curve(rows: list[dict], metric: str, x: str = "env_steps") -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of one seed, with iterations where the metric is undefined carried forward."""
+    xs, ys, last = [], [], math.nan
+    for row in rows:
+        v = row.get(metric, math.nan)
+        if v is not None and not (isinstance(v, float) and math.isnan(v)):
+            last = float(v)
+        xs.append(float(row[x]))
+        ys.append(last)
+    return np.array(xs), np.array(ys)
+
+
+def plot_runs(runs: list[str | Path], out: str | Path, metric: str = "episode_return",
+              labels: list[str] | None = None) -> Path:
+    """Learning curves: for each run, the mean over its seeds and a band of one std."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, run in enumerate(runs):
+        seeds = read_metrics(run)
+        curves = [curve(rows, metric) for rows in seeds.values()]
+        n = min(len(c[0]) for c in curves)
+        x = curves[0][0][:n]
+        ys = np.stack([c[1][:n] for c in curves])
+        mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
+        label = labels[k] if labels else f"{Path(run).name} ({len(curves)} seeds)"
+        ax.plot(x, mean, label=label)
+        ax.fill_between(x, mean - std, mean + std, alpha=0.25)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(metric.replace("_", " "))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

@@ -1,0 +1,116 @@
+"""Host-side driver of training runs: seeds by vmap, metrics files, checkpoints, timing."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from nervenet_jax import checkpoint
+from nervenet_jax.train import Hyper, TrainConfig, make_setup, make_train
+
+
+class MetricsWriter:
+    """Appends one JSON line per iteration to ``seed<k>/metrics.jsonl`` and tracks steps/s."""
+
+    def __init__(self, out: Path | None, seeds: Sequence[int], steps_per_iteration: int,
+                 on_row: Callable[[int, dict], None] | None = None) -> None:
+        self.out, self.seeds, self.spi, self.on_row = out, list(seeds), steps_per_iteration, on_row
+        self.start = time.perf_counter()
+        self.last: dict[int, float] = {}
+        self.rows: dict[int, list[dict]] = {s: [] for s in self.seeds}
+        self.files = {}
+        if out is not None:
+            for s in self.seeds:
+                d = out / f"seed{s}"
+                d.mkdir(parents=True, exist_ok=True)
+                self.files[s] = open(d / "metrics.jsonl", "w")
+
+    def __call__(self, run: int, iteration: int, metrics: dict[str, float]) -> None:
+        now = time.perf_counter()
+        seed = self.seeds[run] if run < len(self.seeds) else run
+        prev = self.last.get(run, self.start)
+        self.last[run] = now
+        # Under vmap every seed reports each iteration: count the batch's steps once per round.
+        dt = max(now - prev, 1e-9)
+        row = dict(metrics, seed=seed, iteration=iteration, wall_s=now - self.start,
+                   steps_per_s=self.spi * len(self.seeds) / dt if len(self.seeds) > 1
+                   else self.spi / dt)
+        row = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
+        self.rows.setdefault(seed, []).append(row)
+        if seed in self.files:
+            self.files[seed].write(json.dumps(row) + "\n")
+            self.files[seed].flush()
+        if self.on_row is not None:
+            self.on_row(seed, row)
+
+    def close(self) -> None:
+        for f in self.files.values():
+            f.close()
+
+
+def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Path | None = None,
+                 on_row: Callable[[int, dict], None] | None = None,
+                 on_compiled: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """Train ``config`` for every seed at once (vmap), write metrics and checkpoints to ``out``.
+
+    Returns the compile time, the wall time and, per seed, the final metrics.
+    """
+    config.validate()
+    seeds = list(seeds)
+    out_dir = Path(out) if out is not None else None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "config.json").write_text(json.dumps(
+            {"config": config.to_dict(), "seeds": seeds}, indent=2))
+    setup = make_setup(config)
+    writer = MetricsWriter(out_dir, seeds, config.steps_per_iteration, on_row)
+    train = make_train(config, writer, setup)
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    base = Hyper.from_config(config)
+    hyper = Hyper(*(jnp.full((len(seeds),), x) for x in base[:-1]),
+                  run=jnp.arange(len(seeds), dtype=jnp.int32))
+    t0 = time.perf_counter()
+    compiled = jax.jit(jax.vmap(train)).lower(keys, hyper).compile()
+    compile_s = time.perf_counter() - t0
+    if on_compiled is not None:
+        on_compiled(compile_s)
+    writer.start = time.perf_counter()
+    try:
+        state, metrics = compiled(keys, hyper)
+        jax.block_until_ready(state.params)
+    finally:
+        writer.close()
+    wall_s = time.perf_counter() - writer.start
+    finals = {}
+    graph = setup.graph.to_dict()
+    for k, s in enumerate(seeds):
+        params = jax.tree_util.tree_map(lambda x: x[k], state.params)
+        stats = jax.tree_util.tree_map(lambda x: x[k], state.obs_stats)
+        returns = np.asarray(metrics["episode_return"][k])
+        finite = returns[np.isfinite(returns)]
+        final = float(np.mean(finite[-max(1, len(finite) // 10):])) if finite.size else math.nan
+        finals[s] = {"final_return": final, "params": params, "obs_stats": stats}
+        if out_dir is not None:
+            checkpoint.save(out_dir / f"seed{s}", config, params, stats, graph=graph, seed=s,
+                            final_return=final, env_steps=config.num_iterations *
+                            config.steps_per_iteration, device=jax.devices()[0].device_kind)
+    best = max(seeds, key=lambda s: -math.inf if math.isnan(finals[s]["final_return"])
+               else finals[s]["final_return"])
+    if out_dir is not None:
+        checkpoint.save(out_dir / "best", config, finals[best]["params"],
+                        finals[best]["obs_stats"], graph=graph, seed=best,
+                        final_return=finals[best]["final_return"])
+        summary = {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best,
+                   "env_steps_per_seed": config.num_iterations * config.steps_per_iteration,
+                   "device": jax.devices()[0].device_kind,
+                   "final_return": {str(s): finals[s]["final_return"] for s in seeds}}
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best, "seeds": finals,
+            "rows": writer.rows}

@@ -1,0 +1,65 @@
+"""Zero-shot and fine-tuned structure transfer of a checkpoint (paper section 5.2)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+import jax
+
+from nervenet_jax import checkpoint, evaluate
+from nervenet_jax.train import make_setup, make_train
+
+
+def zero_shot(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, episodes: int,
+              seed: int, profile: str, max_steps: int) -> dict[str, Any]:
+    policy = evaluate.policy_for(ckpt, target, scheme, profile, max_steps)
+    return evaluate.evaluate(policy, episodes, seed=seed)
+
+
+def finetune(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, steps: int,
+             seed: int, out: Path | None) -> dict[str, Any]:
+    """Continue PPO on ``target`` from the transferred weights; returns its learning curve."""
+    cfg = dataclasses.replace(ckpt.config, env=target, total_steps=steps)
+    policy = evaluate.policy_for(ckpt, target, scheme, cfg.profile, cfg.max_episode_steps)
+    setup = make_setup(cfg)
+    rows: list[dict] = []
+    train = make_train(cfg, lambda run, it, m: rows.append(dict(m, iteration=it)), setup)
+    state, _ = jax.jit(train)(jax.random.PRNGKey(seed), None, (policy.params, policy.obs_stats))
+    if out is not None:
+        checkpoint.save(out, cfg, state.params, state.obs_stats, graph=setup.graph.to_dict(),
+                        source=ckpt.config.env)
+        (out / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return {"curve": [(r["env_steps"], r["episode_return"]) for r in rows]}
+
+
+def run(source: str, targets: Sequence[str], models: str | None = None, episodes: int = 100,
+        finetune_steps: int = 0, out: str | None = None, seed: int = 0,
+        profile: str = "faithful", max_steps: int = 1000) -> dict[str, Any]:
+    """Zero-shot rows (and fine-tuning curves) from checkpoint ``source`` to each target."""
+    ckpt = checkpoint.load(source)
+    model = ckpt.config.model
+    schemes: list[str | None]
+    if model == "mlp":
+        schemes = [s for s in (models or "mlpaa,mlpp").split(",") if s]
+    else:
+        schemes = [None]
+    table: dict[str, Any] = {"source": ckpt.config.env, "model": model, "profile": profile,
+                             "episodes": episodes, "rows": []}
+    for target in targets:
+        for scheme in schemes:
+            row = {"target": target, "scheme": scheme or model,
+                   **zero_shot(ckpt, target, scheme, episodes, seed, profile, max_steps)}
+            if finetune_steps > 0:
+                sub = Path(out) / f"finetune-{target}-{scheme or model}" if out else None
+                row["finetune"] = finetune(ckpt, target, scheme, finetune_steps, seed, sub)
+            table["rows"].append(row)
+        rand = evaluate.evaluate(evaluate.random_policy(target, profile, max_steps), episodes,
+                                 seed=seed)
+        table["rows"].append({"target": target, "scheme": "random", **rand})
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "transfer.json").write_text(json.dumps(table, indent=1))
+    return table
