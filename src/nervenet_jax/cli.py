@@ -25,7 +25,7 @@ def default_config(backend: str) -> TrainConfig:
         return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=20_000_000,
                            num_envs=2048, unroll_length=32, num_minibatches=8,
                            update_epochs=4, profile="fast")
-    return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=120_000, num_envs=16,
+    return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=300_000, num_envs=16,
                        unroll_length=64, num_minibatches=4, update_epochs=4, profile="fast",
                        prop_steps=2)
 

@@ -14,8 +14,12 @@ PRECISION = jax.lax.Precision.HIGHEST  # TF32 matmuls have broken PPO elsewhere
 
 def dense_init(key: jax.Array, n_in: int, n_out: int, scale: float = 1.0,
                types: int | None = None) -> Params:
-    """Orthogonal-initialised weights (one set per type when ``types`` is given)."""
-    init = jax.nn.initializers.orthogonal(scale)
+    """Weights ~ N(0, scale^2 / n_in) (one set per type when ``types`` is given).
+
+    Not orthogonal: a batched QR under ``vmap`` over seeds deadlocks jaxlib's CPU LAPACK
+    thread pool (seen with jax 0.10.2), and seed sweeps vmap the initialisation.
+    """
+    init = jax.nn.initializers.variance_scaling(scale ** 2, "fan_in", "normal")
     if types is None:
         return {"w": init(key, (n_in, n_out)), "b": jnp.zeros(n_out)}
     keys = jax.random.split(key, types)
