@@ -21,8 +21,13 @@ from nervenet_jax.runner import run_training
 from nervenet_jax.train import TrainConfig
 
 
+def pack(folder: Path, archive: Path) -> None:
+    with tarfile.open(archive, "w:gz") as tar:
+        tar.add(folder, arcname=folder.name)
+
+
 def train_and_eval(cfg: TrainConfig, seeds: list[int], runs: Path, log: list, episodes: int,
-                   targets: list[str]) -> None:
+                   targets: list[str], left) -> None:
     name = f"{cfg.model}-{cfg.env}-{cfg.profile}"
     out = runs / name
     t0 = time.perf_counter()
@@ -34,19 +39,22 @@ def train_and_eval(cfg: TrainConfig, seeds: list[int], runs: Path, log: list, ep
            "final_return": {str(s): v["final_return"] for s, v in res["seeds"].items()},
            "evaluations": []}
     print(json.dumps({k: v for k, v in rec.items() if k != "config"}), flush=True)
-    for s in seeds:
-        ck = checkpoint.load(out / f"seed{s}")
-        for target in targets:
-            for profile in ("faithful", cfg.profile) if cfg.profile != "faithful" else \
-                    ("faithful",):
-                scheme = "mlpaa" if cfg.model == "mlp" and target != cfg.env else None
-                ev = evaluate.evaluate(evaluate.policy_for(ck, target, scheme, profile),
-                                       episodes, seed=100 + s)
-                ev["seed"] = s
-                rec["evaluations"].append(ev)
-                print(json.dumps(ev), flush=True)
-    rec["total_s"] = time.perf_counter() - t0
     log.append(rec)
+    pack(runs, runs.parent / "runs.tar.gz")
+    # The best seed, under faithful physics: one compile per target environment.
+    ck = checkpoint.load(out / "best")
+    for target in targets:
+        if left() < 90:
+            print("skipping evaluation on", target, "(budget)", flush=True)
+            continue
+        scheme = "mlpaa" if cfg.model == "mlp" and target != cfg.env else None
+        t1 = time.perf_counter()
+        ev = evaluate.evaluate(evaluate.policy_for(ck, target, scheme, "faithful"), episodes,
+                               seed=100)
+        ev.update(seed=res["best_seed"], eval_s=time.perf_counter() - t1)
+        rec["evaluations"].append(ev)
+        print(json.dumps(ev), flush=True)
+    rec["total_s"] = time.perf_counter() - t0
 
 
 def main() -> None:
@@ -55,6 +63,7 @@ def main() -> None:
     p.add_argument("--plan", default="snake")
     p.add_argument("--budget-s", type=float, default=520)
     p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--bench", action="store_true", help="first run the CentipedeSix benchmark")
     args = p.parse_args()
     out = Path(args.out)
     runs = out / "runs"
@@ -67,10 +76,10 @@ def main() -> None:
 
     plans = {
         "snake": [
-            (TrainConfig(env="SnakeThree", model="nervenet", total_steps=4_000_000,
+            (TrainConfig(env="SnakeThree", model="nervenet", total_steps=25_000_000,
                          num_envs=1024, unroll_length=32, num_minibatches=8, update_epochs=4,
                          prop_steps=2, profile="fast"), [0, 1, 2],
-             ["SnakeThree", "SnakeFour", "SnakeFive", "SnakeSix", "SnakeSeven"]),
+             ["SnakeThree", "SnakeFour", "SnakeFive"]),
         ],
         "tiny": [
             (TrainConfig(env="SnakeThree", model="nervenet", total_steps=2048, num_envs=8,
@@ -88,21 +97,16 @@ def main() -> None:
         if left() < 60:
             print("skipping", cfg.env, "(budget)", flush=True)
             continue
-        train_and_eval(cfg, seeds, runs, log, args.episodes, targets)
+        train_and_eval(cfg, seeds, runs, log, args.episodes, targets, left)
         (out / f"train_{args.plan}.json").write_text(json.dumps(log, indent=1))
-    if args.plan == "bench" or (args.plan != "tiny" and left() > 150):
-        plan = bench.BenchPlan(envs=("CentipedeSix",), models=("nervenet", "mlp"),
+    if args.bench and left() > 0:
+        plan = bench.BenchPlan(envs=("CentipedeSix",), models=("nervenet",),
                                profiles=("fast",), num_envs=(4096,), seeds=(1,), iterations=3)
-        recs = bench.run(plan, out / "bench")
-        print(json.dumps(recs), flush=True)
+        for rec in bench.run(plan, out / "bench"):
+            print(json.dumps(rec), flush=True)
     if runs.exists():
-        with tarfile.open(out / "runs.tar.gz", "w:gz") as tar:
-            tar.add(runs, arcname="runs")
+        pack(runs, out / "runs.tar.gz")
         shutil.rmtree(runs)
-    if (out / "bench").exists():
-        with tarfile.open(out / "bench.tar.gz", "w:gz") as tar:
-            tar.add(out / "bench", arcname="bench")
-        shutil.rmtree(out / "bench")
 
 
 if __name__ == "__main__":
