@@ -1,0 +1,190 @@
+"""MJX environments: interface, flags, wrappers and parity with C MuJoCo."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from nervenet_jax import envs
+
+MAX_STEPS = 4
+
+
+@pytest.fixture(scope="module")
+def centipede():
+    env = envs.make("CentipedeFour", max_steps=MAX_STEPS)
+    return env, jax.jit(env.reset), jax.jit(env.step)
+
+
+def test_registry():
+    names = envs.names()
+    for n in (
+        "CentipedeFour",
+        "CentipedeForty",
+        "CpCentipedeSix",
+        "CpCentipedeFourteen",
+        "SnakeThree",
+        "SnakeTen",
+    ):
+        assert n in names
+    with pytest.raises(ValueError, match="known environments: CentipedeFour"):
+        envs.make("CentipedeFive")
+    with pytest.raises(ValueError, match="physics profile"):
+        envs.make("SnakeThree", profile="warp-speed")
+
+
+@pytest.mark.parametrize(
+    "name,obs,act",
+    [
+        ("CentipedeFour", 97, 10),
+        ("CentipedeSix", 139, 16),
+        ("CentipedeEight", 181, 22),
+        ("SnakeThree", 8, 2),
+    ],
+)
+def test_sizes(name, obs, act):
+    env = envs.make(name)
+    assert (env.observation_size, env.action_size) == (obs, act)
+    assert env.graph.observation_size == obs
+    assert isinstance(env.mj_model, mujoco.MjModel)
+
+
+def test_fast_profile_changes_only_solver_settings():
+    fast, faithful = envs.make("SnakeThree", profile="fast"), envs.make("SnakeThree")
+    assert fast.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert faithful.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert (fast.mj_model.opt.iterations, fast.mj_model.opt.ls_iterations) == (4, 8)
+    assert faithful.mj_model.opt.iterations == 100
+    assert fast.profile == "fast"
+
+
+def test_reset_state(centipede):
+    env, reset, _ = centipede
+    s = reset(jax.random.PRNGKey(0))
+    assert s.obs.shape == (97,)
+    assert not bool(s.done) and int(s.info["steps"]) == 0
+    for k in envs.METRIC_KEYS:
+        assert k in s.metrics
+    qpos0 = env.mj_model.qpos0
+    assert np.all(np.abs(np.asarray(s.data.qpos) - qpos0) <= 0.1 + 1e-6)
+    s2 = reset(jax.random.PRNGKey(1))
+    assert not np.allclose(s.data.qpos, s2.data.qpos)
+
+
+def test_time_limit_truncates_without_terminating(centipede):
+    env, reset, step = centipede
+    s = reset(jax.random.PRNGKey(0))
+    for _ in range(MAX_STEPS):
+        assert not bool(s.done)
+        s = step(s, jnp.zeros(env.action_size))
+    assert bool(s.truncated) and bool(s.done) and not bool(s.terminated)
+
+
+def test_falling_terminates(centipede):
+    env, reset, step = centipede
+    s = reset(jax.random.PRNGKey(0))
+    low = s.data.replace(qpos=s.data.qpos.at[2].set(0.2))  # torso far below its band
+    s = step(s.replace(data=low), jnp.zeros(env.action_size))
+    assert bool(s.terminated) and bool(s.done) and not bool(s.truncated)
+
+
+def test_nonfinite_state_terminates_and_never_leaks_nan(centipede):
+    env, reset, step = centipede
+    s = reset(jax.random.PRNGKey(0))
+    bad = s.data.replace(qvel=s.data.qvel.at[3].set(jnp.nan))
+    s = step(s.replace(data=bad), jnp.ones(env.action_size))
+    assert bool(s.terminated)
+    assert float(s.metrics["nonfinite"]) == 1.0
+    assert np.all(np.isfinite(np.asarray(s.obs))) and np.isfinite(float(s.reward))
+    s = step(s, jnp.full(env.action_size, jnp.nan))  # NaN actions are treated as zero
+    assert np.all(np.isfinite(np.asarray(s.obs)))
+
+
+def test_batched_auto_reset_keeps_episode_statistics(centipede):
+    env = centipede[0]
+    benv = envs.Batched(envs.AutoReset(env), "vmap")
+    reset, step = jax.jit(benv.reset), jax.jit(benv.step)
+    s = reset(jax.random.split(jax.random.PRNGKey(0), 3))
+    assert s.obs.shape == (3, 97)
+    total = np.zeros(3)
+    for t in range(MAX_STEPS):
+        s = step(s, jnp.zeros((3, env.action_size)))
+        total += np.asarray(s.reward)
+    assert np.all(np.asarray(s.done)) and np.all(np.asarray(s.truncated))
+    assert np.all(np.asarray(s.info["steps"]) == 0)  # new episodes started
+    assert np.all(np.asarray(s.info["episode"]["length"]) == MAX_STEPS)
+    np.testing.assert_allclose(np.asarray(s.info["episode"]["return"]), total, rtol=1e-5)
+    assert not np.allclose(np.asarray(s.obs), np.asarray(s.info["final_obs"]))
+    assert envs.resolve_batch_mode(envs.make("CentipedeForty"), "auto", "cpu") == "map"
+    assert envs.resolve_batch_mode(env, "auto", "gpu") == "vmap"
+
+
+# -- parity with C MuJoCo and the original reward formula, computed in NumPy ---------------------
+def c_step(env, qpos, qvel, action):
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, action
+    mujoco.mj_forward(m, d)
+    before = _progress(env, m, d)
+    for _ in range(env.frame_skip):
+        mujoco.mj_step(m, d)
+    mujoco.mj_rnePostConstraint(m, d)
+    after = _progress(env, m, d)
+    forward = (after - before) / env.dt
+    if isinstance(env, envs.Centipede):
+        n = env.num_legs
+        cfrc = np.clip(d.cfrc_ext, -1, 1)
+        reward = forward - 2.0 / n * np.sum(action**2) - 2e-3 / n * np.sum(cfrc**2) + 1.0
+        obs = np.concatenate([d.qpos[2:], d.qvel, cfrc.ravel()])
+    else:
+        reward = forward - 3e-4 / env.num_pods * np.sum(action**2)
+        obs = np.concatenate([d.qpos[2:], d.qvel])
+    return d, reward, obs
+
+
+def _progress(env, m, d):
+    if isinstance(env, envs.Centipede):
+        last = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"torso_{env.num_legs // 2 - 1}")
+        return d.xpos[last, 0]
+    return d.site_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip"), 0]
+
+
+@pytest.mark.parametrize("name", ["CentipedeFour", "CpCentipedeSix", "SnakeThree"])
+def test_parity_with_c_mujoco(name, centipede):
+    env = centipede[0] if name == "CentipedeFour" else envs.make(name)
+    reset, step = (
+        (centipede[1], centipede[2])
+        if name == "CentipedeFour"
+        else (jax.jit(env.reset), jax.jit(env.step))
+    )
+    s = reset(jax.random.PRNGKey(3))
+    rng = np.random.default_rng(0)
+    contact = 0.0
+    reward_err = []
+    for _ in range(6):
+        action = rng.uniform(-1, 1, env.action_size).astype(np.float32)
+        d, reward, obs = c_step(
+            env, np.asarray(s.data.qpos, np.float64), np.asarray(s.data.qvel, np.float64), action
+        )
+        s = step(s, jnp.asarray(action))
+        # Contacts are solved differently (float32, MJX's solver): positions and rewards agree
+        # tightly, velocities and clipped contact forces in the aggregate.
+        np.testing.assert_allclose(np.asarray(s.data.qpos), d.qpos, atol=5e-2)
+        qvel_err = np.linalg.norm(np.asarray(s.data.qvel) - d.qvel) / np.linalg.norm(d.qvel)
+        assert qvel_err < 0.1, qvel_err
+        n_state = env.mj_model.nq - 2 + env.mj_model.nv
+        np.testing.assert_allclose(
+            np.asarray(s.obs)[: env.mj_model.nq - 2], obs[: env.mj_model.nq - 2], atol=5e-2
+        )
+        assert (
+            np.mean(np.abs(np.asarray(s.obs)[n_state:] - obs[n_state:])) < 0.15
+            if obs.size > n_state
+            else True
+        )
+        assert abs(float(s.reward) - reward) < 0.03, (float(s.reward), reward)
+        reward_err.append(float(s.reward) - reward)
+        contact += float(s.metrics["contact_cost"])
+    assert abs(np.mean(reward_err)) < 0.005, reward_err
+    if name != "SnakeThree":
+        assert contact > 0  # cfrc_ext is really computed (rne_postconstraint)
