@@ -108,7 +108,7 @@ def test_batched_auto_reset_keeps_episode_statistics(centipede):
     s = reset(jax.random.split(jax.random.PRNGKey(0), 3))
     assert s.obs.shape == (3, 97)
     total = np.zeros(3)
-    for t in range(MAX_STEPS):
+    for _ in range(MAX_STEPS):
         s = step(s, jnp.zeros((3, env.action_size)))
         total += np.asarray(s.reward)
     assert np.all(np.asarray(s.done)) and np.all(np.asarray(s.truncated))

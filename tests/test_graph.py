@@ -1,8 +1,8 @@
 import mujoco
 import numpy as np
 import pytest
-from conftest import gymnasium_assets
 
+from conftest import gymnasium_assets
 from nervenet_jax import assets, graph
 
 MODELS = assets.all_models()

@@ -12,8 +12,9 @@ import dataclasses
 import json
 import platform
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -36,7 +37,7 @@ class BenchPlan:
     batch_mode: str = "auto"
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace) -> "BenchPlan":
+    def from_args(cls, args: argparse.Namespace) -> BenchPlan:
         split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
         return cls(envs=split(args.envs), models=split(args.models),
                    profiles=split(args.profiles),

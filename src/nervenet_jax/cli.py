@@ -1,4 +1,4 @@
-"""The ``nervenet-jax`` command line: train, evaluate, transfer, plot, graph, envs, assets, bench."""
+"""The ``nervenet-jax`` command line: train, evaluate, transfer, plot, graph, envs, bench."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import json
 import sys
 import time
 import typing
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from nervenet_jax.train import TrainConfig
 
@@ -150,7 +151,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         policy = evaluate.random_policy(args.env, args.profile or "faithful", args.max_steps)
     else:
         ckpt = checkpoint.load(args.checkpoint)
-        policy = evaluate.policy_for(ckpt, args.env, args.transfer, args.profile,
+        policy = evaluate.policy_for(ckpt, args.env, args.transfer, args.profile or "faithful",
                                      args.max_steps)
     result = evaluate.evaluate(policy, args.episodes, args.deterministic, args.seed)
     if args.json:
@@ -174,7 +175,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
-    from nervenet_jax import assets, graph as graph_lib
+    from nervenet_jax import assets
+    from nervenet_jax import graph as graph_lib
 
     models = assets.all_models()
     source = models.get(args.source, args.source)
@@ -207,7 +209,8 @@ def cmd_graph(args: argparse.Namespace) -> int:
 def cmd_envs(args: argparse.Namespace) -> int:
     import mujoco
 
-    from nervenet_jax import assets, envs, graph as graph_lib
+    from nervenet_jax import assets, envs
+    from nervenet_jax import graph as graph_lib
 
     rows = []
     for name, xml in assets.all_models().items():
@@ -270,8 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=_number, default=100)
     e.add_argument("--deterministic", action="store_true", help="act with the policy mean")
     e.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")
-    e.add_argument("--profile", choices=["faithful", "fast"], help="physics (default: faithful "
-                   "for random, the checkpoint's training profile otherwise)")
+    e.add_argument("--profile", choices=["faithful", "fast"], help="physics (default: faithful, as "
+                   "the paper measured; pass fast for the training profile)")
     e.add_argument("--max-steps", type=_number, default=1000, help="episode time limit")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON object")

@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from nervenet_jax import envs, graph as graph_lib, models
+from nervenet_jax import envs, models
+from nervenet_jax import graph as graph_lib
 from nervenet_jax.checkpoint import Checkpoint
 from nervenet_jax.models import Network
 from nervenet_jax.ppo import RunningStats, normalize

@@ -15,7 +15,8 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import mujoco
@@ -358,7 +359,7 @@ class PaddedGraph:
         send = jnp.eye(n, dtype=jnp.float32)[self.senders]
         return jnp.einsum("...et,...er,...es->...trs", onehot_t, recv, send)
 
-    def index(self, i: int) -> "PaddedGraph":
+    def index(self, i: int) -> PaddedGraph:
         """Graph ``i`` of a batched ``PaddedGraph``."""
         import jax
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -91,8 +92,8 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     finals = {}
     graph = setup.graph.to_dict()
     for k, s in enumerate(seeds):
-        params = jax.tree_util.tree_map(lambda x: x[k], state.params)
-        stats = jax.tree_util.tree_map(lambda x: x[k], state.obs_stats)
+        params = jax.tree_util.tree_map(lambda x, k=k: x[k], state.params)
+        stats = jax.tree_util.tree_map(lambda x, k=k: x[k], state.obs_stats)
         returns = np.asarray(metrics["episode_return"][k])
         finite = returns[np.isfinite(returns)]
         final = float(np.mean(finite[-max(1, len(finite) // 10):])) if finite.size else math.nan

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from nervenet_jax import envs, graph as graph_lib, models
+from nervenet_jax import envs, models
+from nervenet_jax import graph as graph_lib
 from nervenet_jax.models import distribution
 from nervenet_jax.ppo import LossConfig, RunningStats, gae, init_stats, normalize, update_stats
 from nervenet_jax.ppo.losses import Batch, ppo_loss
@@ -89,7 +91,7 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -146,7 +148,7 @@ class Hyper(NamedTuple):
     run: jax.Array  # an integer label passed to the metrics callback (e.g. the seed index)
 
     @classmethod
-    def from_config(cls, config: TrainConfig, run: int = 0) -> "Hyper":
+    def from_config(cls, config: TrainConfig, run: int = 0) -> Hyper:
         return cls(jnp.float32(config.learning_rate), jnp.float32(config.entropy_coef),
                    jnp.float32(config.clip_eps), jnp.float32(config.kl_target), jnp.int32(run))
 

@@ -7,7 +7,14 @@ from typing import Any
 import mujoco
 
 from nervenet_jax import assets
-from nervenet_jax.envs.base import METRIC_KEYS, PROFILES, MjxEnv, PhysicsProfile, State, apply_profile
+from nervenet_jax.envs.base import (
+    METRIC_KEYS,
+    PROFILES,
+    MjxEnv,
+    PhysicsProfile,
+    State,
+    apply_profile,
+)
 from nervenet_jax.envs.centipede import Centipede
 from nervenet_jax.envs.snake import Snake
 from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode

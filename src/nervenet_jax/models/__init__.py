@@ -1,8 +1,17 @@
 """Actor-critic networks over agent graphs: NerveNet, TreeNet, MLP and Random."""
 
 from nervenet_jax.models.networks import (
-    AGGREGATIONS, MESSAGE_PASSING, MODELS, OUTPUT_MODES, UPDATES, VALUE_MODES, GNNSpec,
-    Network, check_spec, make_network)
+    AGGREGATIONS,
+    MESSAGE_PASSING,
+    MODELS,
+    OUTPUT_MODES,
+    UPDATES,
+    VALUE_MODES,
+    GNNSpec,
+    Network,
+    check_spec,
+    make_network,
+)
 from nervenet_jax.models.transfer import TRANSFER_MODES, pad_params, transfer_params
 
 __all__ = ["AGGREGATIONS", "MESSAGE_PASSING", "MODELS", "OUTPUT_MODES", "TRANSFER_MODES",

@@ -8,7 +8,8 @@ size, padded actions being zero.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -16,7 +17,15 @@ import numpy as np
 
 from nervenet_jax.graph import EDGE_TYPES, NODE_TYPES, SUPER_KIND, PaddedGraph
 from nervenet_jax.models.layers import (
-    PRECISION, Params, dense_init, gru_init, mlp, mlp_init, typed_dense, typed_gru)
+    PRECISION,
+    Params,
+    dense_init,
+    gru_init,
+    mlp,
+    mlp_init,
+    typed_dense,
+    typed_gru,
+)
 
 MODELS = ("nervenet", "treenet", "mlp", "random")
 VALUE_MODES = ("mlp", "gnn", "shared")  # NerveNet-MLP, NerveNet-2, NerveNet-1

@@ -1,0 +1,112 @@
+"""Networks (padding invariance, variants) and PPO pieces (GAE, normaliser, loss)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nervenet_jax import assets, graph, models
+from nervenet_jax.ppo import gae, init_stats, normalize, update_stats
+
+SIX = graph.from_mjcf(assets.all_models()["CentipedeSix"])
+SIX_STAR = graph.from_mjcf(assets.all_models()["CentipedeSix"], star=True)
+OBS = jax.random.normal(jax.random.PRNGKey(1), (5, SIX.observation_size))
+
+
+@pytest.mark.parametrize("model,spec", [
+    ("nervenet", models.GNNSpec()),
+    ("nervenet", models.GNNSpec(message_passing="dense", output="per_kind", value="gnn")),
+    ("nervenet", models.GNNSpec(aggregation="max", update="mlp", value="shared")),
+    ("nervenet", models.GNNSpec(aggregation="sum", prop_steps=2)),
+    ("treenet", models.GNNSpec()),
+    ("mlp", models.GNNSpec()),
+])
+def test_padding_is_invisible(model, spec):
+    ag = SIX_STAR if model == "treenet" else SIX
+    net = models.make_network(model, graph.pad(ag), spec)
+    params = net.init(jax.random.PRNGKey(0))
+    mean, log_std, value = jax.jit(net.apply)(params, OBS)
+    assert mean.shape == (5, 16) and log_std.shape == (5, 16) and value.shape == (5,)
+    big = graph.pad(ag, num_nodes=30, num_edges=70, obs_per_node=20, num_actions=21,
+                    observation_size=160)
+    net2 = models.make_network(model, big, spec)
+    params2 = models.pad_params(params, net2.init(jax.random.PRNGKey(5)))
+    mean2, log_std2, value2 = net2.apply(params2, graph.pad_observation(OBS, 160))
+    np.testing.assert_allclose(mean2[:, :16], mean, atol=1e-5)
+    np.testing.assert_allclose(value2, value, atol=1e-5)
+    np.testing.assert_allclose(log_std2[:, :16], log_std, atol=1e-6)
+    assert float(jnp.abs(mean2[:, 16:]).max()) == 0.0
+
+
+def test_nervenet_weights_drive_any_size():
+    spec = models.GNNSpec(prop_steps=2)
+    net6 = models.make_network("nervenet", graph.pad(SIX), spec)
+    params = net6.init(jax.random.PRNGKey(0))
+    forty = graph.from_mjcf(assets.all_models()["CentipedeForty"])
+    net40 = models.make_network("nervenet", graph.pad(forty, kinds=SIX.kinds), spec)
+    moved = models.transfer_params("nervenet", params, net40.init(jax.random.PRNGKey(1)), SIX,
+                                   forty)
+    assert jax.tree_util.tree_map(jnp.shape, moved["gnn"]) == \
+        jax.tree_util.tree_map(jnp.shape, params["gnn"])
+    mean, _, _ = net40.apply(moved, jnp.zeros((2, forty.observation_size)))
+    assert mean.shape == (2, 118) and bool(jnp.all(jnp.isfinite(mean)))
+
+
+def test_mlpaa_keeps_the_shared_part():
+    eight = graph.from_mjcf(assets.all_models()["CentipedeEight"])
+    net6 = models.make_network("mlp", graph.pad(SIX))
+    net8 = models.make_network("mlp", graph.pad(eight))
+    p6 = net6.init(jax.random.PRNGKey(0))
+    p6 = jax.tree_util.tree_map(lambda x: x + 0.1, p6)  # non-zero biases and log-stds
+    p8 = models.transfer_params("mlp", p6, net8.init(jax.random.PRNGKey(1)), SIX, eight,
+                                "mlpaa")
+    obs_map = models.transfer.observation_map(SIX, eight)
+    act_map = models.transfer.action_map(SIX, eight)
+    obs6 = np.array(OBS)
+    unmapped = np.setdiff1d(np.arange(SIX.observation_size), obs_map)
+    obs6[:, unmapped] = 0.0  # entries of no node: the world body's (always zero) cfrc_ext
+    obs8 = np.zeros((5, eight.observation_size), np.float32)
+    obs8[:, obs_map >= 0] = obs6[:, obs_map[obs_map >= 0]]
+    m6, _, _ = net6.apply(p6, jnp.asarray(obs6))
+    m8, _, _ = net8.apply(p8, jnp.asarray(obs8))
+    np.testing.assert_allclose(np.asarray(m8)[:, act_map >= 0],
+                               np.asarray(m6)[:, act_map[act_map >= 0]], atol=1e-5)
+    pp = models.transfer_params("mlp", p6, net8.init(jax.random.PRNGKey(1)), SIX, eight,
+                                "mlpp")
+    np.testing.assert_array_equal(pp["policy"][1]["w"], p6["policy"][1]["w"])
+
+
+def test_bad_model_settings():
+    with pytest.raises(ValueError, match="unknown model"):
+        models.make_network("transformer", graph.pad(SIX))
+    with pytest.raises(ValueError, match="aggregation"):
+        models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(aggregation="median"))
+    with pytest.raises(ValueError, match="star graph"):
+        models.make_network("treenet", graph.pad(SIX))
+
+
+def test_gae_against_a_hand_computed_case():
+    g, lam = 0.9, 0.5
+    r = jnp.array([[1.0], [2.0], [3.0]])
+    v = jnp.array([[0.5], [1.0], [1.5]])
+    nv = jnp.array([[1.0], [7.0], [2.0]])  # step 1 ends by time limit: bootstrap on 7.0
+    term = jnp.array([[0.0], [0.0], [1.0]])
+    done = jnp.array([[0.0], [1.0], [1.0]])
+    adv, ret = gae(r, v, nv, term, done, g, lam)
+    d2 = 3.0 - 1.5  # terminated: no bootstrap
+    d1 = 2.0 + g * 7.0 - 1.0
+    d0 = 1.0 + g * 1.0 - 0.5
+    expected = [d0 + g * lam * d1, d1, d2]
+    np.testing.assert_allclose(np.asarray(adv)[:, 0], expected, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(ret), np.asarray(adv) + np.asarray(v), rtol=1e-6)
+
+
+def test_running_statistics_match_numpy():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(3, 2, (50, 4)), rng.normal(-1, 0.5, (70, 4))
+    s = update_stats(update_stats(init_stats(4), jnp.asarray(a)), jnp.asarray(b))
+    both = np.concatenate([a, b])
+    np.testing.assert_allclose(s.mean, both.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(s.var, both.var(0), rtol=1e-4)
+    x = normalize(s, jnp.asarray(both))
+    assert float(jnp.abs(x).max()) <= 5.0

@@ -1,0 +1,175 @@
+"""The one-program trainer, seeds under vmap, checkpoints and the CLI (tiny CPU configs)."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nervenet_jax import TrainConfig, checkpoint, make_train
+from nervenet_jax.cli import main
+from nervenet_jax.train import Hyper
+
+TINY = TrainConfig(env="SnakeThree", model="nervenet", total_steps=3 * 8 * 16, num_envs=8,
+                   unroll_length=16, num_minibatches=2, update_epochs=2, prop_steps=2,
+                   profile="fast", max_episode_steps=20)
+
+
+@pytest.fixture(scope="module")
+def vmapped():
+    rows = []
+    train = make_train(TINY, lambda run, it, m: rows.append((run, it, m)))
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    base = Hyper.from_config(TINY)
+    hyper = Hyper(*(jnp.full((3,), x) for x in base[:-1]), run=jnp.arange(3))
+    state, metrics = jax.jit(jax.vmap(train))(keys, hyper)
+    jax.block_until_ready(state.params)
+    return state, metrics, rows
+
+
+def test_metrics_reach_the_host_per_seed(vmapped):
+    _, metrics, rows = vmapped
+    assert sorted((r, i) for r, i, _ in rows) == [(r, i) for r in range(3) for i in (1, 2, 3)]
+    m = rows[-1][2]
+    for key in ("env_steps", "episode_return", "episode_length", "loss", "kl",
+                "learning_rate", "policy_loss", "value_loss", "entropy"):
+        assert key in m
+    assert metrics["loss"].shape == (3, 3)
+    assert np.all(np.isfinite(np.asarray(metrics["loss"])))
+    assert float(metrics["env_steps"][0, -1]) == TINY.num_iterations * TINY.steps_per_iteration
+    assert float(metrics["episodes"][0].sum()) > 0  # 20-step episodes end inside the run
+
+
+def test_same_seed_same_result_other_seed_differs(vmapped):
+    state, _, _ = vmapped
+    leaves = jax.tree_util.tree_leaves(state.params)
+    assert all(np.array_equal(x[0], x[1]) for x in leaves)
+    assert any(not np.allclose(x[0], x[2]) for x in leaves)
+
+
+def test_learning_rate_sweep_by_vmap():
+    cfg = dataclasses.replace(TINY, model="mlp", lr_schedule="constant", total_steps=128)
+    train = make_train(cfg)
+    base = Hyper.from_config(cfg)
+    lrs = jnp.array([0.0, 1e-3])
+    hyper = Hyper(lrs, *(jnp.full((2,), x) for x in base[1:-1]), run=jnp.arange(2))
+    keys = jnp.stack([jax.random.PRNGKey(0)] * 2)
+    state, metrics = jax.jit(jax.vmap(train))(keys, hyper)
+    w = state.params["policy"][0]["w"]
+    assert not np.allclose(w[0], w[1])
+    np.testing.assert_allclose(np.asarray(metrics["learning_rate"][:, 0]), [0.0, 1e-3])
+
+
+def test_treenet_trains():
+    cfg = dataclasses.replace(TINY, model="treenet", total_steps=128)
+    state, metrics = jax.jit(make_train(cfg))(jax.random.PRNGKey(0))
+    assert np.all(np.isfinite(np.asarray(metrics["loss"])))
+
+
+def test_short_run_improves_the_return():
+    cfg = TrainConfig(env="SnakeThree", model="mlp", total_steps=40_000, num_envs=16,
+                      unroll_length=64, num_minibatches=4, update_epochs=4, profile="fast",
+                      max_episode_steps=1000)
+    _, metrics = jax.jit(make_train(cfg))(jax.random.PRNGKey(0))
+    r = np.asarray(metrics["mean_reward"])  # per-step reward of each iteration's rollouts
+    third = len(r) // 3
+    assert r[-third:].mean() > r[0] + 0.05, r  # the first iteration acts with the initial policy
+    assert r[-third:].mean() > r[:third].mean(), r
+
+
+def test_invalid_configs_are_rejected_before_compiling():
+    for bad, msg in [(dict(total_steps=0), "total_steps"), (dict(num_envs=-1), "num_envs"),
+                     (dict(num_minibatches=3), "divisible"), (dict(model="gpt"), "model"),
+                     (dict(env="Ant"), "environment"), (dict(model="random"), "random"),
+                     (dict(lr_schedule="cosine"), "lr_schedule")]:
+        with pytest.raises(ValueError, match=msg):
+            make_train(dataclasses.replace(TINY, **bad))
+    for n in (4, 5, 7):  # defaults are valid for any num_envs >= 4
+        TrainConfig(env="SnakeThree", model="nervenet", total_steps=1000, num_envs=n).validate()
+
+
+def test_checkpoint_round_trip(vmapped, tmp_path):
+    state, _, _ = vmapped
+    params = jax.tree_util.tree_map(lambda x: x[2], state.params)
+    stats = jax.tree_util.tree_map(lambda x: x[2], state.obs_stats)
+    checkpoint.save(tmp_path / "ck", TINY, params, stats, graph={"name": "SnakeThree"})
+    assert not list((tmp_path / "ck").glob(".checkpoint-*"))  # no temporary left behind
+    ck = checkpoint.load(tmp_path / "ck")
+    assert ck.config == TINY and ck.meta["graph"]["name"] == "SnakeThree"
+    for a, b in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(ck.params)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(stats.mean, ck.obs_stats.mean)
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "checkpoint.npz").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable"):
+        checkpoint.load(tmp_path / "bad")
+
+
+def test_cli_train_evaluate_plot(tmp_path, capsys):
+    run = tmp_path / "run"
+    args = ["train", "--env", "SnakeThree", "--model", "nervenet", "--seeds", "0,1",
+            "--total-steps", "256", "--num-envs", "8", "--unroll-length", "16",
+            "--num-minibatches", "2", "--update-epochs", "1", "--prop-steps", "2",
+            "--profile", "fast", "--max-episode-steps", "20", "--out", str(run), "--no-progress"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "compiled the whole training program" in out
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["config"]["env"] == "SnakeThree" and cfg["seeds"] == [0, 1]
+    for s in (0, 1):
+        lines = (run / f"seed{s}" / "metrics.jsonl").read_text().splitlines()
+        rows = [json.loads(x) for x in lines]
+        assert len(rows) == 2 and rows[-1]["env_steps"] == 256
+        assert (run / f"seed{s}" / "checkpoint.npz").is_file()
+    # zero-shot on a bigger snake, JSON out
+    assert main(["evaluate", str(run), "--env", "SnakeFour", "--episodes", "3",
+                 "--max-steps", "10", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("reward_mean", "reward_std", "reward_max", "distance_mean", "distance_std"):
+        assert np.isfinite(result[key])
+    assert result["episodes"] == 3 and result["env"] == "SnakeFour"
+    assert main(["plot", str(run), "--out", str(tmp_path / "curve.png")]) == 0
+    assert (tmp_path / "curve.png").stat().st_size > 1000
+
+
+def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):
+    from nervenet_jax.train import make_setup
+
+    cfg = dataclasses.replace(TINY, model="mlp")
+    setup = make_setup(cfg)
+    params = setup.network.init(jax.random.PRNGKey(0))
+    from nervenet_jax.ppo import init_stats
+
+    checkpoint.save(tmp_path / "mlp", cfg, params, init_stats(setup.env.observation_size))
+    assert main(["evaluate", str(tmp_path / "mlp"), "--env", "SnakeFour", "--episodes", "2",
+                 "--max-steps", "5"]) == 2
+    assert "--transfer mlpaa" in capsys.readouterr().err
+    assert main(["evaluate", str(tmp_path / "mlp"), "--env", "SnakeFour", "--episodes", "2",
+                 "--max-steps", "5", "--transfer", "mlpp", "--json"]) == 0
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["train", "--total-steps", "0"], "total_steps must be positive"),
+    (["train", "--env", "Nope"], "known environments"),
+    (["train", "--num-envs", "6", "--unroll-length", "3", "--num-minibatches", "4"],
+     "divisible"),
+    (["evaluate", "/no/such/run"], "no checkpoint found"),
+    (["graph", "/no/such.xml"], "neither a known environment"),
+    (["evaluate", "random", "--env", "Nope"], "known environments"),
+])
+def test_cli_bad_input_exits_2_with_one_line(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_cli_graph_and_envs(tmp_path, capsys):
+    assert main(["envs", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["name"]: r["observation_size"] for r in rows}["CentipedeSix"] == 139
+    assert main(["graph", "CentipedeFour", "--json", "--plot", str(tmp_path / "g.png")]) == 0
+    g = json.loads(capsys.readouterr().out)
+    assert g["num_nodes"] == 11 and g["num_edges"] == 10
+    assert (tmp_path / "g.png").is_file()
