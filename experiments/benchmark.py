@@ -1,0 +1,24 @@
+"""The GPU benchmark grid of issue 4 (same as ``nervenet-jax bench``), records to benchmarks/.
+
+    python experiments/benchmark.py --envs CentipedeSix --models nervenet,treenet,mlp \
+        --profiles fast,faithful --num-envs 256,4096,32768 --seeds 1,8
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from nervenet_jax import bench
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    bench.add_bench_flags(p)
+    args = p.parse_args()
+    for rec in bench.run(bench.BenchPlan.from_args(args), out_dir=args.out):
+        print(json.dumps(rec), flush=True)
+
+
+if __name__ == "__main__":
+    main()
