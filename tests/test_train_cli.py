@@ -173,3 +173,14 @@ def test_cli_graph_and_envs(tmp_path, capsys):
     g = json.loads(capsys.readouterr().out)
     assert g["num_nodes"] == 11 and g["num_edges"] == 10
     assert (tmp_path / "g.png").is_file()
+
+
+def test_cli_transfer_from_the_shipped_checkpoint(root, tmp_path, capsys):
+    ck = root / "checkpoints" / "nervenet" / "SnakeThree"
+    assert main(["transfer", "--from", str(ck), "--to", "SnakeFour", "--episodes", "2",
+                 "--max-steps", "5", "--out", str(tmp_path)]) == 0
+    table = json.loads((tmp_path / "transfer.json").read_text())
+    assert table["source"] == "SnakeThree" and table["model"] == "nervenet"
+    schemes = {(r["target"], r["scheme"]) for r in table["rows"]}
+    assert schemes == {("SnakeFour", "nervenet"), ("SnakeFour", "random")}
+    assert all(r["episodes"] == 2 for r in table["rows"])
