@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections import deque
 from pathlib import Path
 
@@ -112,7 +113,9 @@ def plot_runs(runs: list[str | Path], out: str | Path, metric: str = "episode_re
         n = min(len(c[0]) for c in curves)
         x = curves[0][0][:n]
         ys = np.stack([c[1][:n] for c in curves])
-        mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
+        with warnings.catch_warnings():  # iterations before any episode ended are all-NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
         label = labels[k] if labels else f"{Path(run).name} ({len(curves)} seeds)"
         ax.plot(x, mean, label=label)
         ax.fill_between(x, mean - std, mean + std, alpha=0.25)
