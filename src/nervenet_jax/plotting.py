@@ -24,6 +24,16 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, out: str | Path) -> Path:
+    """Write ``fig`` to the PNG ``out`` (making its folder) and close it."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def graph_layout(g: AgentGraph) -> np.ndarray:
     """Tree layout: x by hop distance from node 0, y spreading the nodes of each level."""
     adj: dict[int, list[int]] = {i: [] for i in range(g.num_nodes)}
@@ -68,12 +78,7 @@ def plot_graph(g: AgentGraph, out: str | Path) -> Path:
     ax.set_title(f"{g.name}: {g.num_nodes} nodes, {g.num_edges // 2} edges")
     ax.legend(loc="best", fontsize=8)
     ax.axis("off")
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, out)
 
 
 def read_metrics(run: str | Path) -> dict[str, list[dict]]:
@@ -123,9 +128,4 @@ def plot_runs(runs: list[str | Path], out: str | Path, metric: str = "episode_re
     ax.set_ylabel(metric.replace("_", " "))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, out)

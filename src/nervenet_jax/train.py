@@ -82,10 +82,9 @@ class TrainConfig:
         return self.steps_per_iteration // self.num_minibatches
 
     def gnn_spec(self) -> models.GNNSpec:
-        return models.GNNSpec(
-            hidden=self.hidden, kind_embed=self.kind_embed, prop_steps=self.prop_steps,
-            aggregation=self.aggregation, update=self.update,
-            message_passing=self.message_passing, output=self.output, value=self.value)
+        """The GNN hyperparameters: the fields this config shares by name with ``GNNSpec``."""
+        shared = set(models.GNNSpec._fields) & {f.name for f in dataclasses.fields(self)}
+        return models.GNNSpec(**{name: getattr(self, name) for name in shared})
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
