@@ -1,0 +1,136 @@
+"""Pre-training on one GPU: several training programs, each in its own process, under a deadline.
+
+Usage (on the GPU machine):
+    python experiments/pretrain.py --plan centipede-a --out $OUT --deadline-s 560 --parallel 2
+
+Each job (env, model, config, seeds) runs ``runner.run_training`` in a child process, so one
+job's XLA compile (CPU-bound) overlaps another's training on the GPU. Jobs start in plan order,
+``--parallel`` at a time; at the deadline unfinished jobs are stopped. Finished runs (metrics,
+one checkpoint per seed and the best one) are packed into ``runs.tar.gz``; one record per job
+(device, throughput, compile time, peak GPU memory) goes to ``records.json``. Rewards under
+``faithful`` physics are measured afterwards (``experiments/zero_shot.py``), not here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+import time
+from pathlib import Path
+
+COMMON = dict(num_envs=1024, unroll_length=16, num_minibatches=8, update_epochs=4,
+              prop_steps=2, profile="fast")
+SNAKE = dict(COMMON, gamma=0.999)
+
+
+def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "", **kw) -> dict:
+    cfg = dict(COMMON, env=env, model=model, total_steps=int(steps))
+    cfg.update(kw)
+    return {"name": f"{model}-{env}{tag}", "config": cfg, "seeds": list(seeds)}
+
+
+PLANS = {
+    "tiny": [job("SnakeThree", "nervenet", 4096, seeds=(0, 1), num_envs=8, unroll_length=16,
+                 max_episode_steps=20),
+             job("CentipedeFour", "mlp", 4096, seeds=(0,), num_envs=8, unroll_length=16,
+                 max_episode_steps=20)],
+    "centipede-a": [job("CentipedeSix", "nervenet", 10e6), job("CentipedeFour", "nervenet", 10e6),
+                    job("CentipedeFour", "mlp", 10e6)],
+    "centipede-b": [job("CentipedeSix", "mlp", 10e6), job("CentipedeSix", "treenet", 10e6),
+                    job("CentipedeFour", "treenet", 10e6)],
+    "snake": [job("SnakeThree", "nervenet", 20e6, **SNAKE), job("SnakeFour", "nervenet", 20e6,
+                                                                 **SNAKE),
+              job("SnakeThree", "mlp", 20e6, **SNAKE), job("SnakeFour", "mlp", 20e6, **SNAKE),
+              job("SnakeThree", "treenet", 20e6, **SNAKE),
+              job("SnakeFour", "treenet", 20e6, **SNAKE)],
+}
+
+
+def run_job(spec: dict, out: Path) -> None:
+    """Child process: one training run, its record written next to its run folder."""
+    import jax
+
+    from nervenet_jax import bench
+    from nervenet_jax.runner import run_training
+    from nervenet_jax.train import TrainConfig
+
+    jax.config.update("jax_compilation_cache_dir", "/tmp/jax-cache")
+    cfg = TrainConfig.from_dict(spec["config"])
+    run_dir = out / "runs" / spec["name"]
+    res = run_training(cfg, spec["seeds"], run_dir,
+                       on_compiled=lambda s: print(f"{spec['name']} compiled in {s:.1f} s",
+                                                   flush=True))
+    steps = cfg.num_iterations * cfg.steps_per_iteration * len(spec["seeds"])
+    rec = {"run": spec["name"], "device": bench.device_name(), "env": cfg.env,
+           "model": cfg.model, "profile": cfg.profile, "num_envs": cfg.num_envs,
+           "seeds": len(spec["seeds"]), "env_steps": steps, "compile_s": res["compile_s"],
+           "wall_s": res["wall_s"], "train_env_steps_per_s": steps / res["wall_s"],
+           "peak_memory_bytes": bench.peak_memory(), "best_seed": res["best_seed"],
+           "final_return": {str(s): v["final_return"] for s, v in res["seeds"].items()},
+           "config": cfg.to_dict(), "concurrent_jobs": int(os.environ.get("PRETRAIN_PARALLEL",
+                                                                           "1"))}
+    (out / "records").mkdir(exist_ok=True)
+    (out / "records" / f"{spec['name']}.json").write_text(json.dumps(rec, indent=1))
+    print(json.dumps({k: v for k, v in rec.items() if k != "config"}), flush=True)
+
+
+def pack(out: Path, clean: bool = False) -> None:
+    """``runs/`` into ``runs.tar.gz`` and the per-job records into ``records.json``."""
+    runs = out / "runs"
+    if runs.exists():
+        with tarfile.open(out / "runs.tar.gz", "w:gz") as tar:
+            tar.add(runs, arcname="runs")
+    recs = [json.loads(p.read_text()) for p in sorted((out / "records").glob("*.json"))] \
+        if (out / "records").exists() else []
+    (out / "records.json").write_text(json.dumps(recs, indent=1))
+    if clean:  # the device returns at most 8 files: keep only the archive and the records
+        shutil.rmtree(runs, ignore_errors=True)
+        shutil.rmtree(out / "records", ignore_errors=True)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--plan", choices=sorted(PLANS))
+    p.add_argument("--out", required=True)
+    p.add_argument("--deadline-s", type=float, default=560)
+    p.add_argument("--parallel", type=int, default=2)
+    p.add_argument("--mem-fraction", type=float, default=0.45)
+    p.add_argument("--job", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    out = Path(args.out)
+    if args.job:
+        run_job(json.loads(args.job), out)
+        return
+    if not args.plan:
+        p.error("--plan is required")
+    start = time.perf_counter()
+    pending, running = list(PLANS[args.plan]), []
+    env = dict(os.environ, XLA_PYTHON_CLIENT_MEM_FRACTION=str(args.mem_fraction),
+               PRETRAIN_PARALLEL=str(args.parallel), PYTHONUNBUFFERED="1")
+    while pending or running:
+        running = [(s, pr) for s, pr in running if pr.poll() is None]
+        while pending and len(running) < args.parallel:
+            spec = pending.pop(0)
+            print(f"[{time.perf_counter() - start:6.1f} s] start {spec['name']}", flush=True)
+            running.append((spec, subprocess.Popen(
+                [sys.executable, __file__, "--out", str(out), "--job", json.dumps(spec)],
+                env=env)))
+        if time.perf_counter() - start > args.deadline_s:
+            for spec, pr in running:
+                print(f"deadline: stopping {spec['name']}", flush=True)
+                pr.kill()
+            break
+        time.sleep(2)
+    for spec in pending:
+        print(f"not started (deadline): {spec['name']}", flush=True)
+    pack(out, clean=True)
+    print(f"done in {time.perf_counter() - start:.1f} s", flush=True)
+
+
+if __name__ == "__main__":
+    main()
