@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 COMMON = dict(num_envs=1024, unroll_length=16, num_minibatches=8, update_epochs=4,
-              prop_steps=2, profile="fast")
+              prop_steps=2, profile="fast", checkpoint_every=25)
 SNAKE = dict(COMMON, gamma=0.999)
 
 
@@ -36,11 +36,15 @@ def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "", **kw
 
 PLANS = {
     "tiny": [job("SnakeThree", "nervenet", 4096, seeds=(0, 1), num_envs=8, unroll_length=16,
-                 max_episode_steps=20),
+                 max_episode_steps=20, checkpoint_every=4),
              job("CentipedeFour", "mlp", 4096, seeds=(0,), num_envs=8, unroll_length=16,
                  max_episode_steps=20)],
     "centipede-a": [job("CentipedeSix", "nervenet", 10e6), job("CentipedeFour", "nervenet", 10e6),
                     job("CentipedeFour", "mlp", 10e6)],
+    "centipede-six": [job("CentipedeSix", m, 8e6) for m in ("nervenet", "mlp", "treenet")],
+    "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
+                       job("SnakeFour", "nervenet", 15e6, **SNAKE),
+                       job("SnakeThree", "mlp", 15e6, **SNAKE)],
     "centipede-b": [job("CentipedeSix", "mlp", 10e6), job("CentipedeSix", "treenet", 10e6),
                     job("CentipedeFour", "treenet", 10e6)],
     "snake": [job("SnakeThree", "nervenet", 20e6, **SNAKE), job("SnakeFour", "nervenet", 20e6,
@@ -82,6 +86,13 @@ def run_job(spec: dict, out: Path) -> None:
 def pack(out: Path, clean: bool = False) -> None:
     """``runs/`` into ``runs.tar.gz`` and the per-job records into ``records.json``."""
     runs = out / "runs"
+    if runs.exists() and any(not (r / "best").exists() for r in runs.iterdir()):
+        os.environ["JAX_PLATFORMS"] = "cpu"  # the children are gone; stay off the GPU
+        from nervenet_jax.runner import finalize
+        for run in sorted(runs.iterdir()):
+            if not (run / "best").exists():
+                print(f"{run.name}: stopped early, best periodic checkpoint: seed "
+                      f"{finalize(run)}", flush=True)
     if runs.exists():
         with tarfile.open(out / "runs.tar.gz", "w:gz") as tar:
             tar.add(runs, arcname="runs")

@@ -56,6 +56,34 @@ class MetricsWriter:
             f.close()
 
 
+def recent_return(rows: Sequence[dict], fraction: float = 0.1) -> float:
+    """Mean episode return over the last ``fraction`` of the iterations that finished episodes."""
+    finite = [r["episode_return"] for r in rows if r.get("episode_return") is not None]
+    if not finite:
+        return math.nan
+    tail = finite[-max(1, int(len(finite) * fraction)):]
+    return float(np.mean(tail))
+
+
+def finalize(out: str | Path) -> int | None:
+    """Pick the best seed of a run stopped early (from its periodic checkpoints) into ``best/``.
+
+    Returns the best seed, or ``None`` when the run left no checkpoint.
+    """
+    out = Path(out)
+    scored = []
+    for path in sorted(out.glob(f"seed*/{checkpoint.FILENAME}")):
+        ck = checkpoint.load(path)
+        score = ck.meta.get("final_return")
+        scored.append((-math.inf if score is None or math.isnan(score) else score, ck))
+    if not scored:
+        return None
+    _, ck = max(scored, key=lambda x: x[0])
+    checkpoint.save(out / "best", ck.config, ck.params, ck.obs_stats,
+                    **{k: v for k, v in ck.meta.items() if k not in ("format", "config")})
+    return ck.meta.get("seed")
+
+
 def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Path | None = None,
                  on_row: Callable[[int, dict], None] | None = None,
                  on_compiled: Callable[[float], None] | None = None) -> dict[str, Any]:
@@ -72,7 +100,19 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
             {"config": config.to_dict(), "seeds": seeds}, indent=2))
     setup = make_setup(config)
     writer = MetricsWriter(out_dir, seeds, config.steps_per_iteration, on_row)
-    train = make_train(config, writer, setup)
+    graph = setup.graph.to_dict()
+
+    def snapshot(run: int, iteration: int, params: Any, stats: Any) -> None:
+        """A periodic checkpoint of one seed, so a run stopped early still leaves its policy."""
+        if out_dir is None:
+            return
+        seed = seeds[run]
+        checkpoint.save(out_dir / f"seed{seed}", config, params, stats, graph=graph, seed=seed,
+                        final_return=recent_return(writer.rows.get(seed, [])),
+                        env_steps=iteration * config.steps_per_iteration, partial=True,
+                        device=jax.devices()[0].device_kind)
+
+    train = make_train(config, writer, setup, on_params=snapshot)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
     base = Hyper.from_config(config)
     hyper = Hyper(*(jnp.full((len(seeds),), x) for x in base[:-1]),
@@ -90,7 +130,6 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         writer.close()
     wall_s = time.perf_counter() - writer.start
     finals = {}
-    graph = setup.graph.to_dict()
     for k, s in enumerate(seeds):
         params = jax.tree_util.tree_map(lambda x, k=k: x[k], state.params)
         stats = jax.tree_util.tree_map(lambda x, k=k: x[k], state.obs_stats)

@@ -68,6 +68,8 @@ class TrainConfig:
     profile: str = "faithful"
     max_episode_steps: int = 1000
     batch_mode: str = "auto"
+    # host side: hand the parameters to ``on_params`` every this many iterations (0: never)
+    checkpoint_every: int = 0
 
     @property
     def steps_per_iteration(self) -> int:
@@ -110,6 +112,8 @@ class TrainConfig:
                 if self.model == "random" else ""
             raise ValueError(f"unknown model {self.model!r}{extra}; choose one of "
                              f"{list(TRAINABLE_MODELS)}")
+        if self.checkpoint_every < 0:
+            raise ValueError(f"checkpoint_every must be >= 0, got {self.checkpoint_every}")
         for name in ("total_steps", "num_envs", "unroll_length", "num_minibatches",
                      "update_epochs", "max_episode_steps", "hidden"):
             if getattr(self, name) <= 0:
@@ -216,14 +220,18 @@ def _set_lr(opt_state: Any, lr: jax.Array) -> Any:
 
 
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
+ParamsCallback = Callable[[int, int, Any, RunningStats], None]
 
 
 def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
-               setup: Setup | None = None) -> Callable[..., tuple[TrainState, dict]]:
+               setup: Setup | None = None, on_params: ParamsCallback | None = None,
+               ) -> Callable[..., tuple[TrainState, dict]]:
     """A pure ``train(key, hyper=None, init=None) -> (final TrainState, metrics per iteration)``.
 
     ``callback(run, iteration, metrics)`` is called on the host after every iteration (once per
-    seed under ``vmap``); ``hyper`` (a ``Hyper``) overrides scalar hyperparameters.
+    seed under ``vmap``); ``on_params(run, iteration, params, obs_stats)`` every
+    ``config.checkpoint_every`` iterations (periodic checkpoints); ``hyper`` (a ``Hyper``)
+    overrides scalar hyperparameters.
     """
     setup = setup or make_setup(config)
     cfg, net, benv = setup.config, setup.network, setup.batched
@@ -305,6 +313,15 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
             lr = hyper.learning_rate * jnp.maximum(frac, 0.0)
         return ts._replace(kl_coef=kl_coef, lr=lr)
 
+    def snapshot(i: jax.Array, ts: TrainState, hyper: Hyper) -> None:
+        if on_params is None or cfg.checkpoint_every <= 0:
+            return
+        # ``i`` is the scan index, never batched by vmap, so this stays a real branch.
+        jax.lax.cond((i + 1) % cfg.checkpoint_every == 0,
+                     lambda: jax.debug.callback(_params_callback(on_params), hyper.run,
+                                                ts.iteration, ts.params, ts.obs_stats),
+                     lambda: None)
+
     def iteration(ts: TrainState, hyper: Hyper) -> tuple[TrainState, dict]:
         ts, traj = rollout(ts)
         _, _, next_values = net.apply(ts.params, observe(ts.obs_stats, traj.final_obs))
@@ -341,7 +358,13 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
             ts = ts._replace(obs_stats=init[1])
         elif cfg.normalize_observations:
             ts = ts._replace(obs_stats=update_stats(ts.obs_stats, env_state.obs))
-        return jax.lax.scan(lambda t, _: iteration(t, hyper), ts, None, length=n_iter)
+
+        def body(t: TrainState, i: jax.Array) -> tuple[TrainState, dict]:
+            t, metrics = iteration(t, hyper)
+            snapshot(i, t, hyper)
+            return t, metrics
+
+        return jax.lax.scan(body, ts, jnp.arange(n_iter))
 
     return train
 
@@ -364,6 +387,13 @@ def _episode_metrics(traj: Transition) -> dict[str, jax.Array]:
         "episode_length": mean(traj.ep_length.astype(jnp.float32)),
         "episode_distance": mean(traj.ep_distance),
     }
+
+
+def _params_callback(on_params: ParamsCallback) -> Callable:
+    def host(run, it, params, stats):
+        on_params(int(run), int(it), params, stats)
+
+    return host
 
 
 def _host_callback(callback: MetricsCallback) -> Callable:
