@@ -42,6 +42,7 @@ PLANS = {
     "centipede-a": [job("CentipedeSix", "nervenet", 10e6), job("CentipedeFour", "nervenet", 10e6),
                     job("CentipedeFour", "mlp", 10e6)],
     "centipede-six": [job("CentipedeSix", m, 8e6) for m in ("nervenet", "mlp", "treenet")],
+    "six-nervenet": [job("CentipedeSix", "nervenet", 8e6)],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
