@@ -19,18 +19,31 @@ TINY = TrainConfig(env="SnakeThree", model="nervenet", total_steps=3 * 8 * 16, n
 
 @pytest.fixture(scope="module")
 def vmapped():
-    rows = []
-    train = make_train(TINY, lambda run, it, m: rows.append((run, it, m)))
+    rows, snapshots = [], []
+    cfg = dataclasses.replace(TINY, checkpoint_every=2)
+    train = make_train(cfg, lambda run, it, m: rows.append((run, it, m)),
+                       on_params=lambda run, it, p, s: snapshots.append((run, it, p, s)))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     base = Hyper.from_config(TINY)
     hyper = Hyper(*(jnp.full((3,), x) for x in base[:-1]), run=jnp.arange(3))
     state, metrics = jax.jit(jax.vmap(train))(keys, hyper)
     jax.block_until_ready(state.params)
-    return state, metrics, rows
+    return state, metrics, rows, snapshots
+
+
+def test_periodic_snapshots_per_seed(vmapped):
+    state, _, _, snapshots = vmapped
+    # 3 iterations, every 2nd: one snapshot per seed, after iteration 2, not the final params
+    assert sorted((run, it) for run, it, _, _ in snapshots) == [(0, 2), (1, 2), (2, 2)]
+    final = jax.tree_util.tree_leaves(state.params)[0]
+    for run, _, params, _ in snapshots:
+        leaf = jax.tree_util.tree_leaves(params)[0]
+        assert leaf.shape == final.shape[1:]
+        assert not np.allclose(leaf, final[run])
 
 
 def test_metrics_reach_the_host_per_seed(vmapped):
-    _, metrics, rows = vmapped
+    _, metrics, rows, _ = vmapped
     assert sorted((r, i) for r, i, _ in rows) == [(r, i) for r in range(3) for i in (1, 2, 3)]
     m = rows[-1][2]
     for key in ("env_steps", "episode_return", "episode_length", "loss", "kl",
@@ -43,7 +56,7 @@ def test_metrics_reach_the_host_per_seed(vmapped):
 
 
 def test_same_seed_same_result_other_seed_differs(vmapped):
-    state, _, _ = vmapped
+    state, _, _, _ = vmapped
     leaves = jax.tree_util.tree_leaves(state.params)
     assert all(np.array_equal(x[0], x[1]) for x in leaves)
     assert any(not np.allclose(x[0], x[2]) for x in leaves)
@@ -91,7 +104,7 @@ def test_invalid_configs_are_rejected_before_compiling():
 
 
 def test_checkpoint_round_trip(vmapped, tmp_path):
-    state, _, _ = vmapped
+    state, _, _, _ = vmapped
     params = jax.tree_util.tree_map(lambda x: x[2], state.params)
     stats = jax.tree_util.tree_map(lambda x: x[2], state.obs_stats)
     checkpoint.save(tmp_path / "ck", TINY, params, stats, graph={"name": "SnakeThree"})
@@ -105,6 +118,24 @@ def test_checkpoint_round_trip(vmapped, tmp_path):
     (tmp_path / "bad" / "checkpoint.npz").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable"):
         checkpoint.load(tmp_path / "bad")
+
+
+def test_evaluation_backends_agree(vmapped):
+    from nervenet_jax import evaluate
+
+    state, _, _, _ = vmapped
+    params = jax.tree_util.tree_map(lambda x: x[2], state.params)
+    stats = jax.tree_util.tree_map(lambda x: x[2], state.obs_stats)
+    ck = checkpoint.Checkpoint(TINY, params, stats, {})
+    policy = evaluate.policy_for(ck, "SnakeFour", profile="faithful", max_steps=10)
+    on_c = evaluate.rollout_mujoco(policy, 3, deterministic=True, seed=5)
+    run = evaluate.make_rollout(policy, 3, deterministic=True)
+    on_mjx = run(jax.random.PRNGKey(5), policy.params, policy.obs_stats)
+    # the same start states and policy: C MuJoCo and MJX returns agree to float32 physics
+    np.testing.assert_allclose(on_c[0], np.asarray(on_mjx[0]), atol=0.05)
+    np.testing.assert_array_equal(on_c[1], np.asarray(on_mjx[1]))
+    with pytest.raises(ValueError, match="backend"):
+        evaluate.evaluate(policy, 2, backend="gpu-please")
 
 
 def test_cli_train_evaluate_plot(tmp_path, capsys):
@@ -132,6 +163,14 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
     assert result["episodes"] == 3 and result["env"] == "SnakeFour"
     assert main(["plot", str(run), "--out", str(tmp_path / "curve.png")]) == 0
     assert (tmp_path / "curve.png").stat().st_size > 1000
+    # a run stopped early has no best/: finalize picks it from the seeds' checkpoints
+    import shutil
+
+    from nervenet_jax.runner import finalize
+
+    best = checkpoint.load(run / "best").meta["seed"]
+    shutil.rmtree(run / "best")
+    assert finalize(run) == best and checkpoint.load(run / "best").meta["seed"] == best
 
 
 def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):

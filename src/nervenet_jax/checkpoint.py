@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -75,10 +76,19 @@ def resolve(path: str | os.PathLike) -> Path:
         if candidate.is_file():
             return candidate
     seeds = sorted(p.glob(f"seed*/{FILENAME}"))
-    if seeds:
-        return seeds[0]
+    if seeds:  # a folder of seeds without best/: the seed with the best training return
+        return max(seeds, key=_final_return)
     raise ValueError(f"no checkpoint found at {path} (expected {FILENAME} in it, or a run "
                      "directory written by 'nervenet-jax train')")
+
+
+def _final_return(file: Path) -> float:
+    try:
+        with np.load(file, allow_pickle=False) as z:
+            score = json.loads(str(z["meta"])).get("final_return")
+    except Exception:
+        return -math.inf
+    return -math.inf if score is None or math.isnan(score) else float(score)
 
 
 def load(path: str | os.PathLike) -> Checkpoint:

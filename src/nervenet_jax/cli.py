@@ -153,11 +153,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         ckpt = checkpoint.load(args.checkpoint)
         policy = evaluate.policy_for(ckpt, args.env, args.transfer, args.profile or "faithful",
                                      args.max_steps)
-    result = evaluate.evaluate(policy, args.episodes, args.deterministic, args.seed)
+    result = evaluate.evaluate(policy, args.episodes, args.deterministic, args.seed,
+                               backend=args.backend)
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"{result['model']} on {result['env']} ({result['profile']} physics, "
+        print(f"{result['model']} on {result['env']} ({result['profile']} physics on "
+              f"{result['backend']}, "
               f"{result['episodes']} episodes{', deterministic' if args.deterministic else ''})")
         print(f"  reward   mean {result['reward_mean']:.1f}  std {result['reward_std']:.1f}  "
               f"max {result['reward_max']:.1f}")
@@ -251,9 +253,15 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     targets = [t for t in args.to.split(",") if t]
     table = transfer.run(args.source, targets, models=args.models, episodes=args.episodes,
                          finetune_steps=args.finetune_steps, out=args.out, seed=args.seed,
-                         profile=args.profile, max_steps=args.max_steps)
+                         profile=args.profile, max_steps=args.max_steps, backend=args.backend)
     print(json.dumps(table, indent=1))
     return 0
+
+
+def add_backend_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=["auto", "mujoco", "mjx"], default="auto",
+                   help="physics of the evaluation: C MuJoCo on the host or MJX (default auto: "
+                   "C MuJoCo on a CPU, MJX on a GPU)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -277,6 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "the paper measured; pass fast for the training profile)")
     e.add_argument("--max-steps", type=_number, default=1000, help="episode time limit")
     e.add_argument("--seed", type=int, default=0)
+    add_backend_flag(e)
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(fn=cmd_evaluate)
 
@@ -290,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--profile", choices=["faithful", "fast"], default="faithful")
     tr.add_argument("--max-steps", type=_number, default=1000)
     tr.add_argument("--seed", type=int, default=0)
+    add_backend_flag(tr)
     tr.add_argument("--out", help="directory for the table (transfer.json) and fine-tune runs")
     tr.set_defaults(fn=cmd_transfer)
 

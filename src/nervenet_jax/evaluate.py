@@ -11,6 +11,7 @@ import numpy as np
 from nervenet_jax import envs, models
 from nervenet_jax import graph as graph_lib
 from nervenet_jax.checkpoint import Checkpoint
+from nervenet_jax.envs import host
 from nervenet_jax.models import Network
 from nervenet_jax.ppo import RunningStats, normalize
 from nervenet_jax.train import make_setup
@@ -71,15 +72,9 @@ def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | No
     return Policy(env, net, params, stats, cfg.obs_clip, cfg.model)
 
 
-def make_rollout(policy: Policy, episodes: int, deterministic: bool = False,
-                 batch_mode: str = "auto"):
-    """A jitted ``run(key, params, obs_stats) -> per-episode (return, length, distance)``.
-
-    Runs ``episodes`` environments side by side until each one's first episode ends.
-    """
-    env, net = policy.env, policy.network
-    batched = envs.Batched(env, batch_mode)
-    n_act = env.action_size
+def make_actor(policy: Policy, deterministic: bool = False):
+    """``act(params, obs_stats, obs, key) -> action`` for a batch of raw observations."""
+    net, n_act = policy.network, policy.env.action_size
 
     def act(params, stats, obs, key):
         if stats is not None:
@@ -91,6 +86,19 @@ def make_rollout(policy: Policy, episodes: int, deterministic: bool = False,
         if deterministic:
             return mean
         return mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+
+    return act
+
+
+def make_rollout(policy: Policy, episodes: int, deterministic: bool = False,
+                 batch_mode: str = "auto"):
+    """A jitted ``run(key, params, obs_stats) -> per-episode (return, length, distance)``.
+
+    Runs ``episodes`` environments side by side until each one's first episode ends.
+    """
+    env = policy.env
+    batched = envs.Batched(env, batch_mode)
+    act = make_actor(policy, deterministic)
 
     def run(key, params, stats):
         k_reset, k_run = jax.random.split(key)
@@ -116,6 +124,39 @@ def make_rollout(policy: Policy, episodes: int, deterministic: bool = False,
     return jax.jit(run)
 
 
+def rollout_mujoco(policy: Policy, episodes: int, deterministic: bool = False, seed: int = 0,
+                   threads: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-episode (return, length, distance) with C MuJoCo physics (``envs.host.HostEnv``).
+
+    The physics is the env's own model and profile (``faithful``: exactly the original's);
+    the policy runs jitted on the whole batch once per env step.
+    """
+    env = policy.env
+    sims = host.HostEnv(env, episodes, threads)
+    act = jax.jit(make_actor(policy, deterministic))
+    try:
+        k_reset, key = jax.random.split(jax.random.PRNGKey(seed))
+        obs = sims.reset(jax.random.split(k_reset, episodes))
+        x0 = sims.x.copy()
+        alive = np.ones(episodes, bool)
+        ret, length = np.zeros(episodes), np.zeros(episodes)
+        dist = np.zeros(episodes)
+        for _ in range(env.max_steps):
+            if not alive.any():
+                break
+            key, sub = jax.random.split(key)
+            action = np.asarray(act(policy.params, policy.obs_stats, jnp.asarray(obs), sub))
+            res = sims.step(action, alive)
+            ret += np.where(alive, res.reward, 0.0)
+            length += alive
+            dist = np.where(alive, res.x_position - x0, dist)
+            obs = res.obs
+            alive &= ~res.terminated
+    finally:
+        sims.close()
+    return ret, length, dist
+
+
 def summarize(ret: np.ndarray, length: np.ndarray, dist: np.ndarray) -> dict[str, float]:
     ret, length, dist = (np.asarray(x, np.float64) for x in (ret, length, dist))
     return {"reward_mean": float(ret.mean()), "reward_std": float(ret.std()),
@@ -124,14 +165,37 @@ def summarize(ret: np.ndarray, length: np.ndarray, dist: np.ndarray) -> dict[str
             "episodes": int(ret.shape[0])}
 
 
+BACKENDS = ("auto", "mujoco", "mjx")
+
+
+def resolve_backend(backend: str) -> str:
+    """``auto``: C MuJoCo on a CPU (fast there, and the original's own physics), MJX on a GPU."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown evaluation backend {backend!r}; choose one of "
+                         f"{list(BACKENDS)}")
+    if backend == "auto":
+        return "mujoco" if jax.default_backend() == "cpu" else "mjx"
+    return backend
+
+
 def evaluate(policy: Policy, episodes: int = 100, deterministic: bool = False, seed: int = 0,
-             batch_mode: str = "auto") -> dict[str, float]:
-    """Average, std and max episode reward, running length and distance over ``episodes``."""
+             batch_mode: str = "auto", backend: str = "auto",
+             threads: int | None = None) -> dict[str, float]:
+    """Average, std and max episode reward, running length and distance over ``episodes``.
+
+    ``backend='mjx'`` runs the whole evaluation as one XLA program (fast on a GPU);
+    ``'mujoco'`` steps C MuJoCo on the host in ``threads`` threads (fast on a CPU); ``'auto'``
+    picks by the JAX backend (``resolve_backend``).
+    """
     if episodes <= 0:
         raise ValueError(f"episodes must be positive, got {episodes}")
-    run = make_rollout(policy, episodes, deterministic, batch_mode)
-    ret, length, dist = run(jax.random.PRNGKey(seed), policy.params, policy.obs_stats)
+    backend = resolve_backend(backend)
+    if backend == "mjx":
+        run = make_rollout(policy, episodes, deterministic, batch_mode)
+        ret, length, dist = run(jax.random.PRNGKey(seed), policy.params, policy.obs_stats)
+    else:
+        ret, length, dist = rollout_mujoco(policy, episodes, deterministic, seed, threads)
     out = summarize(np.asarray(ret), np.asarray(length), np.asarray(dist))
     out.update(env=policy.env.name, model=policy.model, profile=policy.env.profile,
-               deterministic=deterministic)
+               deterministic=deterministic, backend=backend)
     return out

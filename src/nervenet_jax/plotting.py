@@ -129,3 +129,25 @@ def plot_runs(runs: list[str | Path], out: str | Path, metric: str = "episode_re
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return _save(plt, fig, out)
+
+
+def plot_table(values: np.ndarray, rows: list[str], cols: list[str], out: str | Path,
+               title: str = "", fmt: str = "{:.0f}") -> Path:
+    """A heat map of a table (rows x cols), each cell annotated; NaN cells left blank."""
+    plt = _pyplot()
+    values = np.asarray(values, float)
+    fig, ax = plt.subplots(figsize=(1.3 * len(cols) + 2.5, 0.45 * len(rows) + 1.5))
+    masked = np.ma.masked_invalid(values)
+    im = ax.imshow(masked, cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(cols)), cols)
+    ax.set_yticks(range(len(rows)), rows)
+    finite = values[np.isfinite(values)]
+    mid = (finite.max() + finite.min()) / 2 if finite.size else 0.0
+    for i in range(len(rows)):
+        for j in range(len(cols)):
+            if np.isfinite(values[i, j]):
+                ax.text(j, i, fmt.format(values[i, j]), ha="center", va="center", fontsize=8,
+                        color="black" if values[i, j] > mid else "white")
+    ax.set_title(title, fontsize=10)
+    fig.colorbar(im, ax=ax, fraction=0.04)
+    return _save(plt, fig, out)

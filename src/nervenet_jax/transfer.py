@@ -15,9 +15,10 @@ from nervenet_jax.train import make_setup, make_train
 
 
 def zero_shot(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, episodes: int,
-              seed: int, profile: str, max_steps: int) -> dict[str, Any]:
+              seed: int, profile: str, max_steps: int, backend: str = "auto") -> dict[str, Any]:
+    """The checkpoint's policy on ``target`` without further training, over ``episodes``."""
     policy = evaluate.policy_for(ckpt, target, scheme, profile, max_steps)
-    return evaluate.evaluate(policy, episodes, seed=seed)
+    return evaluate.evaluate(policy, episodes, seed=seed, backend=backend)
 
 
 def finetune(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, steps: int,
@@ -38,7 +39,8 @@ def finetune(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, steps
 
 def run(source: str, targets: Sequence[str], models: str | None = None, episodes: int = 100,
         finetune_steps: int = 0, out: str | None = None, seed: int = 0,
-        profile: str = "faithful", max_steps: int = 1000) -> dict[str, Any]:
+        profile: str = "faithful", max_steps: int = 1000,
+        backend: str = "auto") -> dict[str, Any]:
     """Zero-shot rows (and fine-tuning curves) from checkpoint ``source`` to each target."""
     ckpt = checkpoint.load(source)
     model = ckpt.config.model
@@ -52,13 +54,14 @@ def run(source: str, targets: Sequence[str], models: str | None = None, episodes
     for target in targets:
         for scheme in schemes:
             row = {"target": target, "scheme": scheme or model,
-                   **zero_shot(ckpt, target, scheme, episodes, seed, profile, max_steps)}
+                   **zero_shot(ckpt, target, scheme, episodes, seed, profile, max_steps,
+                               backend)}
             if finetune_steps > 0:
                 sub = Path(out) / f"finetune-{target}-{scheme or model}" if out else None
                 row["finetune"] = finetune(ckpt, target, scheme, finetune_steps, seed, sub)
             table["rows"].append(row)
         rand = evaluate.evaluate(evaluate.random_policy(target, profile, max_steps), episodes,
-                                 seed=seed)
+                                 seed=seed, backend=backend)
         table["rows"].append({"target": target, "scheme": "random", **rand})
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)

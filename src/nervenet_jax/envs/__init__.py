@@ -7,6 +7,7 @@ from typing import Any
 import mujoco
 
 from nervenet_jax import assets
+from nervenet_jax.envs import host
 from nervenet_jax.envs.base import (
     METRIC_KEYS,
     PROFILES,
@@ -21,7 +22,8 @@ from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
 from nervenet_jax.graph import ObsSpec
 
 __all__ = ["AutoReset", "Batched", "Centipede", "METRIC_KEYS", "MjxEnv", "PROFILES",
-           "PhysicsProfile", "Snake", "State", "make", "names", "resolve_batch_mode", "family"]
+           "PhysicsProfile", "Snake", "State", "family", "host", "make", "names",
+           "resolve_batch_mode"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 

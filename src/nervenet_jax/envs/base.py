@@ -171,6 +171,10 @@ class MjxEnv:
     def _post_step(self, data: mjx.Data) -> mjx.Data:
         return data
 
+    def sample_initial(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """An episode's initial (qpos, qvel) before any rejection (pure ``jax.random``)."""
+        raise NotImplementedError
+
     def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
         raise NotImplementedError
 

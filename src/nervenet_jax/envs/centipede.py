@@ -70,14 +70,16 @@ class Centipede(MjxEnv):
         aligned = jnp.all(jnp.abs(jnp.diff(y)) < self.max_torso_dy)
         return ~(finite(data.qpos, data.qvel) & upright & aligned)
 
-    def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
-        qpos0 = jnp.asarray(self.mj_model.qpos0, jnp.float32)
+    def sample_initial(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """qpos0 plus uniform noise, Gaussian joint velocities (scale ``RESET_NOISE``)."""
+        k1, k2 = jax.random.split(key)
         nq, nv = self.mj_model.nq, self.mj_model.nv
+        qpos = jnp.asarray(self.mj_model.qpos0, jnp.float32) + jax.random.uniform(
+            k1, (nq,), minval=-RESET_NOISE, maxval=RESET_NOISE)
+        return qpos, RESET_NOISE * jax.random.normal(k2, (nv,))
 
-        def sample(k: jax.Array) -> tuple[jax.Array, jax.Array]:
-            k1, k2 = jax.random.split(k)
-            qpos = qpos0 + jax.random.uniform(k1, (nq,), minval=-RESET_NOISE, maxval=RESET_NOISE)
-            return qpos, RESET_NOISE * jax.random.normal(k2, (nv,))
+    def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
+        sample = self.sample_initial
 
         def bad(qpos: jax.Array) -> jax.Array:
             d = mjx.make_data(self.mjx_model, impl="jax").replace(qpos=qpos)
@@ -93,8 +95,9 @@ class Centipede(MjxEnv):
             qpos, qvel = sample(sub)
             return k, qpos, qvel, tries + 1
 
-        key, sub = jax.random.split(key)
-        qpos, qvel = sample(sub)
+        # First draw from ``key``, redraws from ``split(key)[1]``, ``split(split(key)[0])[1]``...
+        # (``envs.host.HostEnv.reset`` draws the same sequence).
+        qpos, qvel = sample(key)
         _, qpos, qvel, _ = jax.lax.while_loop(cond, body, (key, qpos, qvel, 0))
         data = self._data_from(qpos, qvel)
         return data, self._x_progress(data)

@@ -41,11 +41,16 @@ class Snake(MjxEnv):
         return forward - ctrl, {"forward_reward": forward, "ctrl_cost": ctrl,
                                 "contact_cost": jnp.zeros(())}
 
-    def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
+    def sample_initial(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """qpos0 plus uniform noise, uniform velocities (scale ``RESET_NOISE``)."""
         k1, k2 = jax.random.split(key)
         nq, nv = self.mj_model.nq, self.mj_model.nv
         qpos = jnp.asarray(self.mj_model.qpos0, jnp.float32) + jax.random.uniform(
             k1, (nq,), minval=-RESET_NOISE, maxval=RESET_NOISE)
         qvel = jax.random.uniform(k2, (nv,), minval=-RESET_NOISE, maxval=RESET_NOISE)
+        return qpos, qvel
+
+    def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
+        qpos, qvel = self.sample_initial(key)
         data = self._data_from(qpos, qvel)
         return data, self._x_progress(data)

@@ -1,0 +1,189 @@
+"""Zero-shot size and disability transfer (paper Figures 5.2 and 5.4), tables and heat maps.
+
+    python experiments/zero_shot.py --family snake            # or centipede
+    python experiments/zero_shot.py --family snake --episodes 10 --docs /tmp/x   # quick look
+
+For each source agent and target agent: NerveNet, MLPAA, MLPP (both from the MLP checkpoint),
+TreeNet and Random, each evaluated over ``--episodes`` episodes under ``faithful`` physics for
+every pre-trained seed found in ``checkpoints/<model>/<Source>/seed*/`` (or the single
+``checkpoints/<model>/<Source>/checkpoint.npz``), then averaged over seeds. Results are cached
+cell by cell in ``benchmarks/results/zero_shot_<family>.json`` (rerunning resumes), the tables
+replace the block between ``<!-- zero-shot:<family> -->`` markers in ``docs/results.md``, and
+each table is drawn as a heat map ``docs/zero_shot_<family>_{reward,length}.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nervenet_jax import checkpoint, evaluate
+from nervenet_jax.plotting import plot_table
+
+COLUMNS = ("NerveNet", "MLPAA", "MLPP", "TreeNet", "Random")
+# column -> (checkpoint folder, transfer scheme)
+SOURCES_OF = {"NerveNet": ("nervenet", None), "MLPAA": ("mlp", "mlpaa"),
+              "MLPP": ("mlp", "mlpp"), "TreeNet": ("treenet", None)}
+SIZES = ("Four", "Six", "Eight", "Ten", "Twelve", "Fourteen", "Twenty", "Thirty", "Forty")
+FAMILIES = {
+    "centipede": {
+        "CentipedeFour": [f"Centipede{s}" for s in SIZES[1:]]
+        + [f"CpCentipede{s}" for s in SIZES[1:6]],
+        "CentipedeSix": [f"Centipede{s}" for s in SIZES[2:]]
+        + [f"CpCentipede{s}" for s in SIZES[2:6]],
+    },
+    "snake": {"SnakeThree": ["SnakeFour", "SnakeFive", "SnakeSix", "SnakeSeven"],
+              "SnakeFour": ["SnakeFive", "SnakeSix", "SnakeSeven"]},
+}
+# The paper's average rewards (reference page section 7): (source, target) -> {column: value}.
+PAPER = {
+    **{("CentipedeSix", f"Centipede{s}"): {"NerveNet": n, "MLPAA": a, "Random": r}
+       for s, n, a, r in zip(SIZES[2:], (1674.9, 940.5, 367.7, 247.8, 198.5, 114.9, 97.8),
+                             (21.1, -42.4, -14.4, -10.0, 10.0, -28.5, 4.3),
+                             (-45.8, -44.3, -49.1, -52.0, -72.4, -67.1, -72.7), strict=True)},
+    **{("CentipedeSix", f"CpCentipede{s}"): {"NerveNet": n}
+       for s, n in zip(SIZES[2:6], (523.6, 504.0, 255.9, 224.8), strict=True)},
+    **{("SnakeThree", t): {"NerveNet": n} for t, n in
+       zip(FAMILIES["snake"]["SnakeThree"], (325.5, 314.9, 282.4, 256.3), strict=True)},
+    **{("SnakeFour", t): {"NerveNet": n} for t, n in
+       zip(FAMILIES["snake"]["SnakeFour"], (342.9, 351.9, 313.1), strict=True)},
+}
+
+
+def seed_checkpoints(root: Path, model: str, source: str) -> list[Path]:
+    """The checkpoint file of every pre-trained seed of ``model`` on ``source``."""
+    folder = root / model / source
+    seeds = sorted(folder.glob(f"seed*/{checkpoint.FILENAME}"))
+    if seeds:
+        return seeds
+    single = folder / checkpoint.FILENAME
+    return [single] if single.is_file() else []
+
+
+def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: int,
+                  cache: dict, save) -> dict | None:
+    """Mean over seeds of one table cell; each seed's evaluation is cached by key."""
+    if column == "Random":
+        paths: list[Path | None] = [None]
+    else:
+        paths = list(seed_checkpoints(root, SOURCES_OF[column][0], source))
+        if not paths:
+            return None
+    per_seed = []
+    for path in paths:
+        label = 'random' if path is None else (path.parent.name if path.parent.name.startswith(
+            'seed') else 'best')
+        key = f"{column}|{source}|{target}|{label}|{episodes}"
+        if key not in cache:
+            t0 = time.perf_counter()
+            if path is None:
+                policy = evaluate.random_policy(target)
+            else:
+                policy = evaluate.policy_for(checkpoint.load(path), target,
+                                             SOURCES_OF[column][1], "faithful")
+            res = evaluate.evaluate(policy, episodes, seed=0)
+            res.update(eval_s=time.perf_counter() - t0, checkpoint=str(path) if path else None)
+            cache[key] = res
+            save()
+            print(f"{column:8s} {source} -> {target} ({label}): "
+                  f"{res['reward_mean']:8.1f} reward, {res['length_mean']:6.1f} steps, "
+                  f"{res['eval_s']:.0f} s", flush=True)
+        per_seed.append(cache[key])
+    rewards = [r["reward_mean"] for r in per_seed]
+    return {"reward": float(np.mean(rewards)), "reward_seed_std": float(np.std(rewards)),
+            "length": float(np.mean([r["length_mean"] for r in per_seed])),
+            "seeds": len(per_seed)}
+
+
+def markdown(family: str, table: dict, episodes: int, record: Path, wall_s: float) -> str:
+    lines = [f"<!-- zero-shot:{family} -->",
+             f"Average reward over {episodes} episodes under `faithful` physics (C MuJoCo), mean "
+             "over the pre-trained seeds (their number in brackets); the paper's figure in "
+             "*italics* where the reference gives it; '-' = no checkpoint of that model yet.",
+             "", "| transfer | " + " | ".join(COLUMNS) + " |",
+             "|---" * (len(COLUMNS) + 1) + "|"]
+    for (source, target), cells in table.items():
+        paper = PAPER.get((source, target), {})
+        out = []
+        for col in COLUMNS:
+            c = cells.get(col)
+            text = "-" if c is None else f"{c['reward']:.1f} ({c['seeds']})"
+            if col in paper:
+                text += f" / *{paper[col]}*"
+            out.append(text)
+        lines.append(f"| {source} -> {target} | " + " | ".join(out) + " |")
+    lines += ["", "Average running length (steps, of at most 1000):", "",
+              "| transfer | " + " | ".join(COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
+    for (source, target), cells in table.items():
+        out = ["-" if cells.get(c) is None else f"{cells[c]['length']:.0f}" for c in COLUMNS]
+        lines.append(f"| {source} -> {target} | " + " | ".join(out) + " |")
+    lines += ["", f"![zero-shot reward](zero_shot_{family}_reward.png)",
+              f"![zero-shot running length](zero_shot_{family}_length.png)", "",
+              f"Produced by `python experiments/zero_shot.py --family {family} --episodes "
+              f"{episodes}` on {platform.processor() or 'x86_64'} CPU, {wall_s / 60:.0f} min for "
+              f"the cells computed in the last run; per-seed numbers in `{record}`.",
+              f"<!-- /zero-shot:{family} -->"]
+    return "\n".join(lines)
+
+
+def write_block(results_md: Path, family: str, block: str) -> None:
+    """Replace this family's marked block in ``results_md`` (appended if not there yet)."""
+    text = results_md.read_text() if results_md.exists() else "# Results\n"
+    start, end = f"<!-- zero-shot:{family} -->", f"<!-- /zero-shot:{family} -->"
+    if start in text and end in text:
+        text = text[:text.index(start)] + block + text[text.index(end) + len(end):]
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    results_md.write_text(text)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--family", choices=sorted(FAMILIES), required=True)
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--checkpoints", default="checkpoints")
+    p.add_argument("--sources", default=None, help="comma-separated subset of source agents")
+    p.add_argument("--columns", default=",".join(COLUMNS), help="comma-separated models")
+    p.add_argument("--record", default=None, help="default benchmarks/results/zero_shot_F.json")
+    p.add_argument("--docs", default="docs")
+    args = p.parse_args(argv)
+    record = Path(args.record or f"benchmarks/results/zero_shot_{args.family}.json")
+    cache = json.loads(record.read_text())["cells"] if record.exists() else {}
+
+    def save() -> None:
+        record.parent.mkdir(parents=True, exist_ok=True)
+        record.write_text(json.dumps({"family": args.family, "device": platform.processor()
+                                      or "x86_64 cpu", "command": " ".join(sys.argv),
+                                      "cells": cache}, indent=1))
+
+    start = time.perf_counter()
+    plan = FAMILIES[args.family]
+    sources = args.sources.split(",") if args.sources else list(plan)
+    columns = [c for c in args.columns.split(",") if c]
+    table: dict[tuple[str, str], dict] = {}
+    for source in sources:
+        for target in plan[source]:
+            table[(source, target)] = {
+                col: evaluate_cell(col, source, target, Path(args.checkpoints), args.episodes,
+                                   cache, save) for col in columns}
+    docs = Path(args.docs)
+    rows = [f"{s} -> {t}" for s, t in table]
+    for metric in ("reward", "length"):
+        values = np.array([[np.nan if table[k].get(c) is None else table[k][c][metric]
+                            for c in COLUMNS] for k in table])
+        plot_table(values, rows, list(COLUMNS), docs / f"zero_shot_{args.family}_{metric}.png",
+                   title=f"zero-shot {args.family}: average {metric}")
+    write_block(docs / "results.md", args.family,
+                markdown(args.family, table, args.episodes, record,
+                         time.perf_counter() - start))
+    print(f"wrote {docs / 'results.md'} and the heat maps in {time.perf_counter() - start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
