@@ -2,6 +2,7 @@
 
     python experiments/zero_shot.py --family snake            # or centipede
     python experiments/zero_shot.py --family snake --episodes 10 --docs /tmp/x   # quick look
+    python experiments/zero_shot.py --family snake --pretrained   # Table 5.1: own-body reward
 
 For each source agent and target agent: NerveNet, MLPAA, MLPP (both from the MLP checkpoint),
 TreeNet and Random, each evaluated over ``--episodes`` episodes under ``faithful`` physics for
@@ -29,7 +30,12 @@ from nervenet_jax.plotting import plot_table
 COLUMNS = ("NerveNet", "MLPAA", "MLPP", "TreeNet", "Random")
 # column -> (checkpoint folder, transfer scheme)
 SOURCES_OF = {"NerveNet": ("nervenet", None), "MLPAA": ("mlp", "mlpaa"),
-              "MLPP": ("mlp", "mlpp"), "TreeNet": ("treenet", None)}
+              "MLPP": ("mlp", "mlpp"), "TreeNet": ("treenet", None), "MLP": ("mlp", None)}
+PRETRAINED_COLUMNS = ("NerveNet", "MLP", "TreeNet")
+# Table 5.1 (mean reward of the pre-trained agents) and "solved" for SnakeThree.
+PAPER_PRETRAINED = {"CentipedeFour": {"NerveNet": 2799.9, "MLP": 2398.5, "TreeNet": 1429.6},
+                    "CentipedeSix": {"NerveNet": 2507.1, "MLP": 2793.0, "TreeNet": 2229.7},
+                    "SnakeThree": {"NerveNet": "350 (solved)"}}
 SIZES = ("Four", "Six", "Eight", "Ten", "Twelve", "Fourteen", "Twenty", "Thirty", "Forty")
 FAMILIES = {
     "centipede": {
@@ -132,10 +138,33 @@ def markdown(family: str, table: dict, episodes: int, record: Path, wall_s: floa
     return "\n".join(lines)
 
 
-def write_block(results_md: Path, family: str, block: str) -> None:
+def pretrained_markdown(family: str, table: dict, episodes: int, record: Path) -> str:
+    lines = [f"<!-- pretrained:{family} -->",
+             f"Reward of the pre-trained agents on their own body, {episodes} episodes under "
+             "`faithful` physics (C MuJoCo): mean over seeds ± std over seeds (number of "
+             "seeds), the paper's Table 5.1 in *italics*.", "",
+             "| agent | " + " | ".join(PRETRAINED_COLUMNS) + " |",
+             "|---" * (len(PRETRAINED_COLUMNS) + 1) + "|"]
+    for source, cells in table.items():
+        paper = PAPER_PRETRAINED.get(source, {})
+        out = []
+        for col in PRETRAINED_COLUMNS:
+            c = cells.get(col)
+            text = "-" if c is None else \
+                f"{c['reward']:.1f} ± {c['reward_seed_std']:.1f} ({c['seeds']})"
+            if col in paper:
+                text += f" / *{paper[col]}*"
+            out.append(text)
+        lines.append(f"| {source} | " + " | ".join(out) + " |")
+    lines += ["", f"Produced by `python experiments/zero_shot.py --family {family} "
+              f"--pretrained`; per-seed numbers in `{record}`.", f"<!-- /pretrained:{family} -->"]
+    return "\n".join(lines)
+
+
+def write_block(results_md: Path, family: str, block: str, tag: str = "zero-shot") -> None:
     """Replace this family's marked block in ``results_md`` (appended if not there yet)."""
     text = results_md.read_text() if results_md.exists() else "# Results\n"
-    start, end = f"<!-- zero-shot:{family} -->", f"<!-- /zero-shot:{family} -->"
+    start, end = f"<!-- {tag}:{family} -->", f"<!-- /{tag}:{family} -->"
     if start in text and end in text:
         text = text[:text.index(start)] + block + text[text.index(end) + len(end):]
     else:
@@ -152,6 +181,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--columns", default=",".join(COLUMNS), help="comma-separated models")
     p.add_argument("--record", default=None, help="default benchmarks/results/zero_shot_F.json")
     p.add_argument("--docs", default="docs")
+    p.add_argument("--pretrained", action="store_true",
+                   help="the pre-training table instead: each model on its own source agent")
     args = p.parse_args(argv)
     record = Path(args.record or f"benchmarks/results/zero_shot_{args.family}.json")
     cache = json.loads(record.read_text())["cells"] if record.exists() else {}
@@ -165,6 +196,15 @@ def main(argv: list[str] | None = None) -> None:
     start = time.perf_counter()
     plan = FAMILIES[args.family]
     sources = args.sources.split(",") if args.sources else list(plan)
+    docs = Path(args.docs)
+    if args.pretrained:
+        pre = {source: {col: evaluate_cell(col, source, source, Path(args.checkpoints),
+                                           args.episodes, cache, save)
+                        for col in PRETRAINED_COLUMNS} for source in sources}
+        write_block(docs / "results.md", args.family,
+                    pretrained_markdown(args.family, pre, args.episodes, record), "pretrained")
+        print(f"wrote {docs / 'results.md'} in {time.perf_counter() - start:.0f} s")
+        return
     columns = [c for c in args.columns.split(",") if c]
     table: dict[tuple[str, str], dict] = {}
     for source in sources:
@@ -172,7 +212,6 @@ def main(argv: list[str] | None = None) -> None:
             table[(source, target)] = {
                 col: evaluate_cell(col, source, target, Path(args.checkpoints), args.episodes,
                                    cache, save) for col in columns}
-    docs = Path(args.docs)
     rows = [f"{s} -> {t}" for s, t in table]
     for metric in ("reward", "length"):
         values = np.array([[np.nan if table[k].get(c) is None else table[k][c][metric]

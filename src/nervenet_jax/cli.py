@@ -23,9 +23,10 @@ class UsageError(ValueError):
 def default_config(backend: str) -> TrainConfig:
     """The embedded default run: NerveNet on CentipedeFour, sized to the backend."""
     if backend == "gpu":
-        return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=20_000_000,
-                           num_envs=2048, unroll_length=32, num_minibatches=8,
-                           update_epochs=4, profile="fast")
+        # The recipe of the H100 run in docs/results.md (training return 3,500 in 9.6M steps).
+        return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=10_000_000,
+                           num_envs=1024, unroll_length=16, num_minibatches=8,
+                           update_epochs=4, profile="fast", prop_steps=2, checkpoint_every=25)
     return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=300_000, num_envs=16,
                        unroll_length=64, num_minibatches=4, update_epochs=4, profile="fast",
                        prop_steps=2)
