@@ -223,3 +223,11 @@ def test_cli_transfer_from_the_shipped_checkpoint(root, tmp_path, capsys):
     schemes = {(r["target"], r["scheme"]) for r in table["rows"]}
     assert schemes == {("SnakeFour", "nervenet"), ("SnakeFour", "random")}
     assert all(r["episodes"] == 2 for r in table["rows"])
+
+
+def test_heat_map_of_a_table(tmp_path):
+    from nervenet_jax.plotting import plot_table
+
+    values = np.array([[1.0, np.nan], [-3.0, 250.0]])
+    out = plot_table(values, ["a -> b", "a -> c"], ["NerveNet", "MLPAA"], tmp_path / "t.png")
+    assert out.stat().st_size > 1000
