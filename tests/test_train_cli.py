@@ -231,3 +231,22 @@ def test_heat_map_of_a_table(tmp_path):
     values = np.array([[1.0, np.nan], [-3.0, 250.0]])
     out = plot_table(values, ["a -> b", "a -> c"], ["NerveNet", "MLPAA"], tmp_path / "t.png")
     assert out.stat().st_size > 1000
+
+
+def test_cli_transfer_finetunes_against_scratch(root, tmp_path, capsys):
+    ck = root / "checkpoints" / "nervenet" / "SnakeThree"
+    argv = ["transfer", "--from", str(ck), "--to", "SnakeFour", "--episodes", "2",
+            "--max-steps", "5", "--out", str(tmp_path), "--finetune-steps", "256",
+            "--finetune-num-envs", "8", "--finetune-unroll-length", "16",
+            "--finetune-num-minibatches", "2", "--finetune-update-epochs", "1",
+            "--finetune-max-episode-steps", "20", "--scratch"]
+    assert main(argv) == 0
+    table = json.loads((tmp_path / "transfer.json").read_text())
+    ft = next(r for r in table["rows"] if r["scheme"] == "nervenet")["finetune"]
+    assert [x for x, _ in ft["curve"]] == [128, 256] == [x for x, _ in ft["scratch_curve"]]
+    assert ft["curve"] != ft["scratch_curve"]  # pre-trained weights, not a fresh start
+    tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet")
+    assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8
+    with pytest.raises(SystemExit) as err:  # the network's shape is not a fine-tuning flag
+        main(argv[:-1] + ["--finetune-hidden", "32"])
+    assert err.value.code == 2

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from nervenet_jax.train import TrainConfig
+from nervenet_jax.transfer import FINETUNE_FIELDS
 
 
 class UsageError(ValueError):
@@ -252,9 +253,12 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     from nervenet_jax import transfer
 
     targets = [t for t in args.to.split(",") if t]
+    overrides = {f: getattr(args, f"ft_{f}") for f in transfer.FINETUNE_FIELDS
+                 if getattr(args, f"ft_{f}", None) is not None}
     table = transfer.run(args.source, targets, models=args.models, episodes=args.episodes,
                          finetune_steps=args.finetune_steps, out=args.out, seed=args.seed,
-                         profile=args.profile, max_steps=args.max_steps, backend=args.backend)
+                         profile=args.profile, max_steps=args.max_steps, backend=args.backend,
+                         finetune_overrides=overrides, scratch=args.scratch)
     print(json.dumps(table, indent=1))
     return 0
 
@@ -302,6 +306,14 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=0)
     add_backend_flag(tr)
     tr.add_argument("--out", help="directory for the table (transfer.json) and fine-tune runs")
+    ft = tr.add_argument_group("fine-tuning (default: the checkpoint's own training settings)")
+    ft.add_argument("--scratch", action="store_true", help="also train from scratch with the "
+                    "same settings (the baseline curve)")
+    hints = typing.get_type_hints(TrainConfig)
+    for name in FINETUNE_FIELDS:
+        kind = {int: _number, float: float}.get(hints[name], str)
+        ft.add_argument("--finetune-" + name.replace("_", "-"), dest=f"ft_{name}", type=kind,
+                        default=None)
     tr.set_defaults(fn=cmd_transfer)
 
     pl = sub.add_parser("plot", help="learning curves of runs, mean and spread over seeds")
