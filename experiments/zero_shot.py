@@ -131,9 +131,9 @@ def markdown(family: str, table: dict, episodes: int, record: Path, wall_s: floa
         lines.append(f"| {source} -> {target} | " + " | ".join(out) + " |")
     lines += ["", f"![zero-shot reward](zero_shot_{family}_reward.png)",
               f"![zero-shot running length](zero_shot_{family}_length.png)", "",
-              f"Produced by `python experiments/zero_shot.py --family {family} --episodes "
-              f"{episodes}` on {platform.processor() or 'x86_64'} CPU, {wall_s / 60:.0f} min for "
-              f"the cells computed in the last run; per-seed numbers in `{record}`.",
+              f"Produced by `python experiments/zero_shot.py {' '.join(sys.argv[1:])}` (cells "
+              f"cached from earlier runs are reused) on a {platform.processor() or 'x86_64'} "
+              f"CPU, {wall_s / 60:.0f} min for the last run; per-seed numbers in `{record}`.",
               f"<!-- /zero-shot:{family} -->"]
     return "\n".join(lines)
 
@@ -156,8 +156,8 @@ def pretrained_markdown(family: str, table: dict, episodes: int, record: Path) -
                 text += f" / *{paper[col]}*"
             out.append(text)
         lines.append(f"| {source} | " + " | ".join(out) + " |")
-    lines += ["", f"Produced by `python experiments/zero_shot.py --family {family} "
-              f"--pretrained`; per-seed numbers in `{record}`.", f"<!-- /pretrained:{family} -->"]
+    lines += ["", f"Produced by `python experiments/zero_shot.py {' '.join(sys.argv[1:])}`; "
+              f"per-seed numbers in `{record}`.", f"<!-- /pretrained:{family} -->"]
     return "\n".join(lines)
 
 
@@ -188,10 +188,15 @@ def main(argv: list[str] | None = None) -> None:
     cache = json.loads(record.read_text())["cells"] if record.exists() else {}
 
     def save() -> None:
+        """Merge into the record (another run of this script may be writing it too)."""
         record.parent.mkdir(parents=True, exist_ok=True)
-        record.write_text(json.dumps({"family": args.family, "device": platform.processor()
-                                      or "x86_64 cpu", "command": " ".join(sys.argv),
-                                      "cells": cache}, indent=1))
+        if record.exists():
+            cache.update({k: v for k, v in json.loads(record.read_text())["cells"].items()
+                          if k not in cache})
+        tmp = record.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"family": args.family, "device": platform.processor()
+                                   or "x86_64 cpu", "cells": cache}, indent=1))
+        tmp.replace(record)
 
     start = time.perf_counter()
     plan = FAMILIES[args.family]
