@@ -133,7 +133,8 @@ def markdown(family: str, table: dict, episodes: int, record: Path, wall_s: floa
               f"![zero-shot running length](zero_shot_{family}_length.png)", "",
               f"Produced by `python experiments/zero_shot.py {' '.join(sys.argv[1:])}` (cells "
               f"cached from earlier runs are reused) on a {platform.processor() or 'x86_64'} "
-              f"CPU, {wall_s / 60:.0f} min for the last run; per-seed numbers in `{record}`.",
+              f"CPU: {wall_s / 60:.0f} min of evaluation (C MuJoCo, 2 threads), summed over "
+              f"the cells; per-seed numbers in `{record}`.",
               f"<!-- /zero-shot:{family} -->"]
     return "\n".join(lines)
 
@@ -225,7 +226,8 @@ def main(argv: list[str] | None = None) -> None:
                    title=f"zero-shot {args.family}: average {metric}")
     write_block(docs / "results.md", args.family,
                 markdown(args.family, table, args.episodes, record,
-                         time.perf_counter() - start))
+                         sum(v.get("eval_s", 0.0) for v in cache.values()
+                             if v.get("episodes") == args.episodes)))
     print(f"wrote {docs / 'results.md'} and the heat maps in {time.perf_counter() - start:.0f} s")
 
 
