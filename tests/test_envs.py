@@ -214,8 +214,12 @@ def test_host_env_matches_numpy_reference(name):
 def test_host_reset_draws_the_mjx_start_state(centipede):
     env, reset, _ = centipede
     keys = jax.random.split(jax.random.PRNGKey(4), 6)
-    host_obs = envs.host.HostEnv(env, 6, threads=1).reset(keys)
+    host_obs = np.array(envs.host.HostEnv(env, 6, threads=1).reset(keys))
     mjx_obs = np.stack([np.asarray(reset(k).obs) for k in keys])
-    n = env.mj_model.nq - 2  # positions exactly; velocities and contact forces to float32
+    # obs[1:5] is the root's quaternion: MJX's forward pass hands it back normalised, C MuJoCo
+    # (and so the original) keeps the drawn one until the first step integrates it.
+    for obs in (host_obs, mjx_obs):
+        obs[:, 1:5] /= np.linalg.norm(obs[:, 1:5], axis=1, keepdims=True)
+    n = env.mj_model.nq - 2  # positions tightly; velocities and contact forces to float32
     np.testing.assert_allclose(host_obs[:, :n], mjx_obs[:, :n], atol=1e-5)
     np.testing.assert_allclose(host_obs, mjx_obs, atol=2e-2)

@@ -245,6 +245,8 @@ def test_cli_transfer_finetunes_against_scratch(root, tmp_path, capsys):
     ft = next(r for r in table["rows"] if r["scheme"] == "nervenet")["finetune"]
     assert [x for x, _ in ft["curve"]] == [128, 256] == [x for x, _ in ft["scratch_curve"]]
     assert ft["curve"] != ft["scratch_curve"]  # pre-trained weights, not a fresh start
+    assert main(["plot", str(tmp_path), "--out", str(tmp_path / "ft.png")]) == 0
+    assert (tmp_path / "ft.png").stat().st_size > 1000
     tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet")
     assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8
     with pytest.raises(SystemExit) as err:  # the network's shape is not a fine-tuning flag

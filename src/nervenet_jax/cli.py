@@ -171,9 +171,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from nervenet_jax.plotting import plot_runs
+    from nervenet_jax.plotting import plot_finetune, plot_runs
 
-    out = plot_runs(args.runs, args.out, args.metric)
+    tables = [r for r in args.runs if Path(r).name == "transfer.json"
+              or (Path(r) / "transfer.json").is_file()]
+    if tables and len(tables) != len(args.runs):
+        raise UsageError("plot either run folders (learning curves) or transfer tables "
+                         "(fine-tuning curves), not both at once")
+    out = plot_finetune(tables, args.out) if tables else plot_runs(args.runs, args.out,
+                                                                    args.metric)
     print(f"wrote {out}")
     return 0
 
@@ -316,8 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
                         default=None)
     tr.set_defaults(fn=cmd_transfer)
 
-    pl = sub.add_parser("plot", help="learning curves of runs, mean and spread over seeds")
-    pl.add_argument("runs", nargs="+")
+    pl = sub.add_parser("plot", help="learning curves of runs (mean and spread over seeds), or "
+                        "fine-tuning curves of 'transfer --out' folders")
+    pl.add_argument("runs", nargs="+", help="run folders, or transfer.json files / folders")
     pl.add_argument("--out", default="curve.png")
     pl.add_argument("--metric", default="episode_return")
     pl.set_defaults(fn=cmd_plot)

@@ -151,3 +151,40 @@ def plot_table(values: np.ndarray, rows: list[str], cols: list[str], out: str | 
     ax.set_title(title, fontsize=10)
     fig.colorbar(im, ax=ax, fraction=0.04)
     return _save(plt, fig, out)
+
+
+def finetune_series(table: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Fine-tuning curves of a ``transfer.json`` table: label -> (env steps, episode return)."""
+    series = {}
+    for row in table["rows"]:
+        ft = row.get("finetune")
+        if not ft:
+            continue
+        for key, kind in (("curve", "pre-trained"), ("scratch_curve", "from scratch")):
+            points = [(x, y) for x, y in ft.get(key, []) if y is not None]
+            if points:
+                xs, ys = zip(*points, strict=True)
+                label = f"{table['source']} -> {row['target']} {row['scheme']}, {kind}"
+                series[label] = (np.array(xs), np.array(ys))
+    return series
+
+
+def plot_finetune(tables: list[str | Path], out: str | Path) -> Path:
+    """Fine-tuned against from-scratch learning curves of ``transfer.json`` files (or folders)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    n = 0
+    for path in tables:
+        path = Path(path)
+        table = json.loads((path / "transfer.json" if path.is_dir() else path).read_text())
+        for label, (x, y) in finetune_series(table).items():
+            ax.plot(x, y, ls="--" if "scratch" in label else "-", label=label)
+            n += 1
+    if not n:
+        raise ValueError("no fine-tuning curves in these tables: run 'nervenet-jax transfer' "
+                         "with --finetune-steps N (and --scratch for the baseline)")
+    ax.set_xlabel("environment steps on the target")
+    ax.set_ylabel("episode return (training)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return _save(plt, fig, out)
