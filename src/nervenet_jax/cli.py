@@ -173,7 +173,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     from nervenet_jax.plotting import plot_finetune, plot_runs
 
-    tables = [r for r in args.runs if Path(r).name == "transfer.json"
+    tables = [r for r in args.runs if Path(r).suffix == ".json"
               or (Path(r) / "transfer.json").is_file()]
     if tables and len(tables) != len(args.runs):
         raise UsageError("plot either run folders (learning curves) or transfer tables "
