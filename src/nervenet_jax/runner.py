@@ -124,7 +124,7 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         on_compiled(compile_s)
     writer.start = time.perf_counter()
     try:
-        state, metrics = compiled(keys, hyper)
+        state, _ = compiled(keys, hyper)
         jax.block_until_ready(state.params)
     finally:
         writer.close()
@@ -133,9 +133,7 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     for k, s in enumerate(seeds):
         params = jax.tree_util.tree_map(lambda x, k=k: x[k], state.params)
         stats = jax.tree_util.tree_map(lambda x, k=k: x[k], state.obs_stats)
-        returns = np.asarray(metrics["episode_return"][k])
-        finite = returns[np.isfinite(returns)]
-        final = float(np.mean(finite[-max(1, len(finite) // 10):])) if finite.size else math.nan
+        final = recent_return(writer.rows.get(s, []))
         finals[s] = {"final_return": final, "params": params, "obs_stats": stats}
         if out_dir is not None:
             checkpoint.save(out_dir / f"seed{s}", config, params, stats, graph=graph, seed=s,

@@ -21,6 +21,7 @@ import numpy as np
 from flax import struct
 
 from nervenet_jax.envs.base import MjxEnv
+from nervenet_jax.envs.centipede import MAX_RESET_TRIES
 
 
 @struct.dataclass
@@ -119,7 +120,7 @@ class HostEnv:
         self._map(place, idx)
 
     # -- interface ----------------------------------------------------------------------------
-    def reset(self, keys: jax.Array, max_tries: int = 100) -> np.ndarray:
+    def reset(self, keys: jax.Array, max_tries: int = MAX_RESET_TRIES) -> np.ndarray:
         """Start every copy from ``keys`` (one per copy); starts that are already terminal are
         drawn again, as the MJX env does. Returns the observations."""
         chain, draw = jnp.asarray(keys), jnp.asarray(keys)
