@@ -24,6 +24,7 @@ def main() -> None:
     p.add_argument("--modes", default="vmap,map")
     p.add_argument("--steps", type=int, default=32)
     p.add_argument("--out", default="benchmarks/results")
+    p.add_argument("--note", default="", help="free text kept in each record (e.g. what else ran)")
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -33,6 +34,7 @@ def main() -> None:
             for n in (int(x) for x in args.num_envs.split(",")):
                 for mode in args.modes.split(","):
                     rec = {"device": device, "env": env, "profile": profile, "num_envs": n,
+                           "steps": args.steps, **({"note": args.note} if args.note else {}),
                            **bench.raw_stepping(env, profile, n, args.steps, mode)}
                     dev = "".join(c if c.isalnum() else "-" for c in device).strip("-").lower()
                     path = out / f"env_{dev}_{env}_{profile}_n{n}_{mode}.json"

@@ -23,6 +23,8 @@ import tarfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 COMMON = dict(num_envs=1024, unroll_length=16, num_minibatches=8, update_epochs=4,
               prop_steps=2, profile="fast", checkpoint_every=25)
 SNAKE = dict(COMMON, gamma=0.999)
@@ -42,6 +44,10 @@ PLANS = {
     "centipede-a": [job("CentipedeSix", "nervenet", 10e6), job("CentipedeFour", "nervenet", 10e6),
                     job("CentipedeFour", "mlp", 10e6)],
     "centipede-six": [job("CentipedeSix", m, 8e6) for m in ("nervenet", "mlp", "treenet")],
+    "centipede-nervenet": [job("CentipedeSix", "nervenet", 8e6),
+                           job("CentipedeFour", "nervenet", 7e6)],
+    "centipede-baselines": [job(e, m, 5e6) for m in ("mlp", "treenet")
+                            for e in ("CentipedeSix", "CentipedeFour")],
     "six-nervenet": [job("CentipedeSix", "nervenet", 8e6)],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
@@ -57,18 +63,39 @@ PLANS = {
 }
 
 
+def with_resume(spec: dict, folder: str | None) -> dict | None:
+    """The job continued from ``folder/runs/<name>`` when that exists (None: already done)."""
+    run = Path(folder or "") / "runs" / spec["name"]
+    if not folder or not run.is_dir():
+        return spec
+    done = []
+    for seed in spec["seeds"]:
+        ck = run / f"seed{seed}" / "checkpoint.npz"
+        if not ck.is_file():
+            return spec  # a seed never checkpointed: start the job again
+        with np.load(ck, allow_pickle=False) as z:
+            done.append(int(json.loads(str(z["meta"])).get("env_steps") or 0))
+    left = spec["config"]["total_steps"] - min(done)
+    cfg = spec["config"]
+    if left < cfg["num_envs"] * cfg["unroll_length"]:
+        print(f"{spec['name']}: already trained {min(done)} steps per seed, skipped", flush=True)
+        return None
+    return dict(spec, config=dict(cfg, total_steps=left), resume=str(run))
+
+
 def run_job(spec: dict, out: Path) -> None:
     """Child process: one training run, its record written next to its run folder."""
     import jax
 
     from nervenet_jax import bench
-    from nervenet_jax.runner import run_training
+    from nervenet_jax.runner import load_resume, run_training
     from nervenet_jax.train import TrainConfig
 
     jax.config.update("jax_compilation_cache_dir", "/tmp/jax-cache")
     cfg = TrainConfig.from_dict(spec["config"])
     run_dir = out / "runs" / spec["name"]
-    res = run_training(cfg, spec["seeds"], run_dir,
+    resume = load_resume(spec["resume"], spec["seeds"]) if spec.get("resume") else None
+    res = run_training(cfg, spec["seeds"], run_dir, resume=resume,
                        on_compiled=lambda s: print(f"{spec['name']} compiled in {s:.1f} s",
                                                    flush=True))
     steps = cfg.num_iterations * cfg.steps_per_iteration * len(spec["seeds"])
@@ -78,7 +105,8 @@ def run_job(spec: dict, out: Path) -> None:
            "wall_s": res["wall_s"], "train_env_steps_per_s": steps / res["wall_s"],
            "peak_memory_bytes": bench.peak_memory(), "best_seed": res["best_seed"],
            "final_return": {str(s): v["final_return"] for s, v in res["seeds"].items()},
-           "config": cfg.to_dict(), "concurrent_jobs": int(os.environ.get("PRETRAIN_PARALLEL",
+           "config": cfg.to_dict(), "resumed_from": spec.get("resume"),
+           "concurrent_jobs": int(os.environ.get("PRETRAIN_PARALLEL",
                                                                            "1"))}
     (out / "records").mkdir(exist_ok=True)
     (out / "records" / f"{spec['name']}.json").write_text(json.dumps(rec, indent=1))
@@ -113,6 +141,8 @@ def main() -> None:
     p.add_argument("--deadline-s", type=float, default=560)
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--mem-fraction", type=float, default=0.45)
+    p.add_argument("--resume", help="folder holding runs/<job>/seed*/ of an earlier (stopped) "
+                   "call: those jobs continue from their checkpoints up to the plan's steps")
     p.add_argument("--job", help=argparse.SUPPRESS)
     args = p.parse_args()
     out = Path(args.out)
@@ -122,7 +152,8 @@ def main() -> None:
     if not args.plan:
         p.error("--plan is required")
     start = time.perf_counter()
-    pending, running = list(PLANS[args.plan]), []
+    pending, running = [with_resume(s, args.resume) for s in PLANS[args.plan]], []
+    pending = [s for s in pending if s is not None]
     env = dict(os.environ, XLA_PYTHON_CLIENT_MEM_FRACTION=str(args.mem_fraction),
                PRETRAIN_PARALLEL=str(args.parallel), PYTHONUNBUFFERED="1")
     while pending or running:

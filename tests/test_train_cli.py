@@ -171,6 +171,24 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
     best = checkpoint.load(run / "best").meta["seed"]
     shutil.rmtree(run / "best")
     assert finalize(run) == best and checkpoint.load(run / "best").meta["seed"] == best
+    # resume: both seeds continue from their checkpoints; with a vanishing learning rate the
+    # parameters stay where they were, and the step count goes on from 256
+    more = tmp_path / "more"
+    assert main(["train", "--resume", str(run), "--total-steps", "128", "--learning-rate",
+                 "1e-12", "--out", str(more), "--no-progress"]) == 0
+    assert "resuming" in capsys.readouterr().out
+    for s in (0, 1):
+        before, after = checkpoint.load(run / f"seed{s}"), checkpoint.load(more / f"seed{s}")
+        assert after.meta["env_steps"] == 384 and after.config.total_steps == 128
+        lines = (more / f"seed{s}" / "metrics.jsonl").read_text().splitlines()
+        rows = [json.loads(x) for x in lines]
+        assert [r["env_steps"] for r in rows] == [384]
+        for a, b in zip(jax.tree_util.tree_leaves(before.params),
+                        jax.tree_util.tree_leaves(after.params)):
+            np.testing.assert_allclose(a, b, atol=1e-6)
+    assert main(["train", "--resume", str(run), "--env", "SnakeFour", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "nervenet-jax transfer" in capsys.readouterr().err
 
 
 def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):

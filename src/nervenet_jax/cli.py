@@ -72,8 +72,10 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
             group.add_argument(flag, dest=f.name, default=None, metavar="NAME")
 
 
-def config_from_args(args: argparse.Namespace, backend: str) -> TrainConfig:
-    base = default_config(backend)
+def config_from_args(args: argparse.Namespace, backend: str,
+                     base: TrainConfig | None = None) -> TrainConfig:
+    """The config of the flags given, over ``base`` (default: the embedded one for backend)."""
+    base = base or default_config(backend)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
              if getattr(args, f.name, None) is not None}
     if "env" in given and "model" not in given:
@@ -97,11 +99,19 @@ def _seeds(text: str) -> list[int]:
 def cmd_train(args: argparse.Namespace) -> int:
     import jax
 
-    from nervenet_jax.runner import run_training
+    from nervenet_jax.runner import load_resume, run_training
 
     backend = jax.default_backend()
-    cfg = config_from_args(args, backend)
-    seeds = _seeds(args.seeds)
+    resume = None
+    if args.resume:
+        resume = load_resume(args.resume, _seeds(args.seeds) if args.seeds else None)
+        cfg = config_from_args(args, backend, base=next(iter(resume.values())).config)
+        seeds = list(resume)
+        done = {s: ck.meta.get("env_steps") for s, ck in resume.items()}
+        print(f"resuming {args.resume}: env steps done per seed {done}")
+    else:
+        cfg = config_from_args(args, backend)
+        seeds = _seeds(args.seeds or "0")
     out = Path(args.out or f"runs/{cfg.env}-{cfg.model}-{time.strftime('%Y%m%d-%H%M%S')}")
     print(f"nervenet-jax train on {jax.devices()[0].device_kind} ({backend}), seeds {seeds}")
     print(json.dumps(cfg.to_dict(), indent=None))
@@ -125,7 +135,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     def on_compiled(seconds: float) -> None:
         print(f"compiled the whole training program in {seconds:.1f} s", flush=True)
 
-    result = run_training(cfg, seeds, out, on_row, on_compiled)
+    result = run_training(cfg, seeds, out, on_row, on_compiled, resume=resume)
     if bar is not None:
         bar.close()
     finals = {s: round(v["final_return"], 2) for s, v in result["seeds"].items()}
@@ -280,8 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train with PPO (no flags: the embedded default)")
-    t.add_argument("--seeds", default="0", help="comma-separated seeds, trained at once by vmap")
+    t.add_argument("--seeds", help="comma-separated seeds, trained at once by vmap (default 0, "
+                   "or with --resume every seed of that run)")
     t.add_argument("--out", help="run directory (default runs/ENV-MODEL-TIME)")
+    t.add_argument("--resume", metavar="RUN_DIR", help="continue the seeds of this run from their "
+                   "checkpoints for --total-steps more steps (its config unless flags override; "
+                   "the optimiser starts afresh)")
     t.add_argument("--no-progress", action="store_true", help="print lines, no progress bar")
     add_config_flags(t)
     t.set_defaults(fn=cmd_train)

@@ -21,8 +21,10 @@ class MetricsWriter:
     """Appends one JSON line per iteration to ``seed<k>/metrics.jsonl`` and tracks steps/s."""
 
     def __init__(self, out: Path | None, seeds: Sequence[int], steps_per_iteration: int,
-                 on_row: Callable[[int, dict], None] | None = None) -> None:
+                 on_row: Callable[[int, dict], None] | None = None,
+                 step_offsets: dict[int, int] | None = None) -> None:
         self.out, self.seeds, self.spi, self.on_row = out, list(seeds), steps_per_iteration, on_row
+        self.offsets = dict(step_offsets or {})  # env steps done before this run (resumed seeds)
         self.start = time.perf_counter()
         self.last: dict[int, float] = {}
         self.rows: dict[int, list[dict]] = {s: [] for s in self.seeds}
@@ -40,6 +42,8 @@ class MetricsWriter:
         self.last[run] = now
         # Under vmap every seed reports each iteration: count the batch's steps once per round.
         dt = max(now - prev, 1e-9)
+        if self.offsets.get(seed) and "env_steps" in metrics:
+            metrics = dict(metrics, env_steps=metrics["env_steps"] + self.offsets[seed])
         row = dict(metrics, seed=seed, iteration=iteration, wall_s=now - self.start,
                    steps_per_s=self.spi * len(self.seeds) / dt if len(self.seeds) > 1
                    else self.spi / dt)
@@ -84,23 +88,69 @@ def finalize(out: str | Path) -> int | None:
     return ck.meta.get("seed")
 
 
+def load_resume(path: str | Path, seeds: Sequence[int] | None = None
+                ) -> dict[int, checkpoint.Checkpoint]:
+    """The per-seed checkpoints of a run directory, to continue training from.
+
+    ``seeds=None`` takes every ``seed<k>/`` of the run. Raises ``ValueError`` naming what is
+    missing.
+    """
+    path = Path(path)
+    found = {int(p.parent.name[4:]): p for p in path.glob(f"seed*/{checkpoint.FILENAME}")
+             if p.parent.name[4:].isdigit()}
+    if not found:
+        raise ValueError(f"{path} holds no seed<k>/{checkpoint.FILENAME}: resume takes a run "
+                         "directory written by 'nervenet-jax train'")
+    wanted = sorted(found) if seeds is None else list(seeds)
+    missing = [s for s in wanted if s not in found]
+    if missing:
+        raise ValueError(f"{path} has no checkpoint for seed(s) {missing}; it has seeds "
+                         f"{sorted(found)}")
+    return {s: checkpoint.load(found[s]) for s in wanted}
+
+
+def _check_resumable(config: TrainConfig, setup: Any, resume: dict) -> None:
+    template = jax.tree_util.tree_map(np.shape, setup.network.init(jax.random.PRNGKey(0)))
+    for seed, ck in resume.items():
+        if ck.config.env != config.env or ck.config.model != config.model:
+            raise ValueError(
+                f"seed {seed}: the checkpoint is {ck.config.model} on {ck.config.env}, the run "
+                f"is {config.model} on {config.env}; to move a policy to another agent use "
+                "'nervenet-jax transfer'")
+        if jax.tree_util.tree_map(np.shape, ck.params) != template:
+            raise ValueError(f"seed {seed}: the checkpoint's network does not match this "
+                             "config's (hidden sizes, propagation steps ...); resume with the "
+                             "checkpoint's own network settings")
+
+
 def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Path | None = None,
                  on_row: Callable[[int, dict], None] | None = None,
-                 on_compiled: Callable[[float], None] | None = None) -> dict[str, Any]:
+                 on_compiled: Callable[[float], None] | None = None,
+                 resume: dict[int, checkpoint.Checkpoint] | None = None) -> dict[str, Any]:
     """Train ``config`` for every seed at once (vmap), write metrics and checkpoints to ``out``.
 
-    Returns the compile time, the wall time and, per seed, the final metrics.
+    ``resume`` (seed -> checkpoint, see ``load_resume``) continues those seeds from their
+    parameters and observation normaliser for ``config.total_steps`` more steps; the optimiser
+    state starts afresh, and reported env steps count on from the checkpoint's. Returns the
+    compile time, the wall time and, per seed, the final metrics.
     """
     config.validate()
     seeds = list(seeds)
+    if resume is not None and sorted(resume) != sorted(seeds):
+        raise ValueError(f"resume has checkpoints for seeds {sorted(resume)}, the run trains "
+                         f"seeds {sorted(seeds)}")
+    offsets = {s: int(resume[s].meta.get("env_steps") or 0) for s in seeds} if resume else {}
     out_dir = Path(out) if out is not None else None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "config.json").write_text(json.dumps(
             {"config": config.to_dict(), "seeds": seeds}, indent=2))
     setup = make_setup(config)
-    writer = MetricsWriter(out_dir, seeds, config.steps_per_iteration, on_row)
+    if resume is not None:
+        _check_resumable(config, setup, resume)
+    writer = MetricsWriter(out_dir, seeds, config.steps_per_iteration, on_row, offsets)
     graph = setup.graph.to_dict()
+    extra = {"resumed_from_steps": offsets} if resume else {}
 
     def snapshot(run: int, iteration: int, params: Any, stats: Any) -> None:
         """A periodic checkpoint of one seed, so a run stopped early still leaves its policy."""
@@ -109,22 +159,29 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         seed = seeds[run]
         checkpoint.save(out_dir / f"seed{seed}", config, params, stats, graph=graph, seed=seed,
                         final_return=recent_return(writer.rows.get(seed, [])),
-                        env_steps=iteration * config.steps_per_iteration, partial=True,
-                        device=jax.devices()[0].device_kind)
+                        env_steps=offsets.get(seed, 0) + iteration * config.steps_per_iteration,
+                        partial=True, device=jax.devices()[0].device_kind, **extra)
 
     train = make_train(config, writer, setup, on_params=snapshot)
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    # A resumed seed gets a fresh key stream (its start key folded with the steps already done).
+    keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), offsets[s]) if resume
+                      else jax.random.PRNGKey(s) for s in seeds])
     base = Hyper.from_config(config)
     hyper = Hyper(*(jnp.full((len(seeds),), x) for x in base[:-1]),
                   run=jnp.arange(len(seeds), dtype=jnp.int32))
+    args: tuple = (keys, hyper)
+    if resume is not None:
+        stack = lambda *xs: jnp.stack(xs)  # noqa: E731
+        args += ((jax.tree_util.tree_map(stack, *[resume[s].params for s in seeds]),
+                  jax.tree_util.tree_map(stack, *[resume[s].obs_stats for s in seeds])),)
     t0 = time.perf_counter()
-    compiled = jax.jit(jax.vmap(train)).lower(keys, hyper).compile()
+    compiled = jax.jit(jax.vmap(train)).lower(*args).compile()
     compile_s = time.perf_counter() - t0
     if on_compiled is not None:
         on_compiled(compile_s)
     writer.start = time.perf_counter()
     try:
-        state, _ = compiled(keys, hyper)
+        state, _ = compiled(*args)
         jax.block_until_ready(state.params)
     finally:
         writer.close()
@@ -137,17 +194,20 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         finals[s] = {"final_return": final, "params": params, "obs_stats": stats}
         if out_dir is not None:
             checkpoint.save(out_dir / f"seed{s}", config, params, stats, graph=graph, seed=s,
-                            final_return=final, env_steps=config.num_iterations *
-                            config.steps_per_iteration, device=jax.devices()[0].device_kind)
+                            final_return=final, env_steps=offsets.get(s, 0) +
+                            config.num_iterations * config.steps_per_iteration,
+                            device=jax.devices()[0].device_kind, **extra)
     best = max(seeds, key=lambda s: -math.inf if math.isnan(finals[s]["final_return"])
                else finals[s]["final_return"])
     if out_dir is not None:
         checkpoint.save(out_dir / "best", config, finals[best]["params"],
                         finals[best]["obs_stats"], graph=graph, seed=best,
-                        final_return=finals[best]["final_return"])
+                        final_return=finals[best]["final_return"],
+                        env_steps=offsets.get(best, 0) + config.num_iterations *
+                        config.steps_per_iteration, **extra)
         summary = {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best,
                    "env_steps_per_seed": config.num_iterations * config.steps_per_iteration,
-                   "device": jax.devices()[0].device_kind,
+                   "device": jax.devices()[0].device_kind, **extra,
                    "final_return": {str(s): finals[s]["final_return"] for s in seeds}}
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best, "seeds": finals,
