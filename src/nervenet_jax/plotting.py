@@ -173,12 +173,15 @@ def plot_finetune(tables: list[str | Path], out: str | Path) -> Path:
     """Fine-tuned against from-scratch learning curves of ``transfer.json`` files (or folders)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    n = 0
+    n, colours = 0, {}
     for path in tables:
         path = Path(path)
         table = json.loads((path / "transfer.json" if path.is_dir() else path).read_text())
         for label, (x, y) in finetune_series(table).items():
-            ax.plot(x, y, ls="--" if "scratch" in label else "-", label=label)
+            # one colour per model and pair; the from-scratch baseline dashed in the same colour
+            pair = label.rsplit(", ", 1)[0]
+            colour = colours.setdefault(pair, f"C{len(colours) % 10}")
+            ax.plot(x, y, ls="--" if "scratch" in label else "-", color=colour, label=label)
             n += 1
     if not n:
         raise ValueError("no fine-tuning curves in these tables: run 'nervenet-jax transfer' "
