@@ -23,8 +23,6 @@ import tarfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 COMMON = dict(num_envs=1024, unroll_length=16, num_minibatches=8, update_epochs=4,
               prop_steps=2, profile="fast", checkpoint_every=25)
 SNAKE = dict(COMMON, gamma=0.999)
@@ -65,18 +63,15 @@ PLANS = {
 
 def with_resume(spec: dict, folder: str | None) -> dict | None:
     """The job continued from ``folder/runs/<name>`` when that exists (None: already done)."""
+    from nervenet_jax.checkpoint import FILENAME, read_meta  # jax imported, no GPU touched
+
     run = Path(folder or "") / "runs" / spec["name"]
-    if not folder or not run.is_dir():
-        return spec
-    done = []
-    for seed in spec["seeds"]:
-        ck = run / f"seed{seed}" / "checkpoint.npz"
-        if not ck.is_file():
-            return spec  # a seed never checkpointed: start the job again
-        with np.load(ck, allow_pickle=False) as z:
-            done.append(int(json.loads(str(z["meta"])).get("env_steps") or 0))
-    left = spec["config"]["total_steps"] - min(done)
+    files = [run / f"seed{seed}" / FILENAME for seed in spec["seeds"]]
+    if not folder or not all(f.is_file() for f in files):
+        return spec  # nothing to continue (or a seed never checkpointed): run it from the start
+    done = [int(read_meta(f).get("env_steps") or 0) for f in files]
     cfg = spec["config"]
+    left = cfg["total_steps"] - min(done)
     if left < cfg["num_envs"] * cfg["unroll_length"]:
         print(f"{spec['name']}: already trained {min(done)} steps per seed, skipped", flush=True)
         return None
@@ -106,8 +101,7 @@ def run_job(spec: dict, out: Path) -> None:
            "peak_memory_bytes": bench.peak_memory(), "best_seed": res["best_seed"],
            "final_return": {str(s): v["final_return"] for s, v in res["seeds"].items()},
            "config": cfg.to_dict(), "resumed_from": spec.get("resume"),
-           "concurrent_jobs": int(os.environ.get("PRETRAIN_PARALLEL",
-                                                                           "1"))}
+           "concurrent_jobs": int(os.environ.get("PRETRAIN_PARALLEL", "1"))}
     (out / "records").mkdir(exist_ok=True)
     (out / "records" / f"{spec['name']}.json").write_text(json.dumps(rec, indent=1))
     print(json.dumps({k: v for k, v in rec.items() if k != "config"}), flush=True)

@@ -82,10 +82,15 @@ def resolve(path: str | os.PathLike) -> Path:
                      "directory written by 'nervenet-jax train')")
 
 
+def read_meta(file: str | os.PathLike) -> dict[str, Any]:
+    """The ``meta`` entry of a checkpoint file alone (no network is built)."""
+    with np.load(file, allow_pickle=False) as z:
+        return json.loads(str(z["meta"]))
+
+
 def _final_return(file: Path) -> float:
     try:
-        with np.load(file, allow_pickle=False) as z:
-            score = json.loads(str(z["meta"])).get("final_return")
+        score = read_meta(file).get("final_return")
     except Exception:
         return -math.inf
     return -math.inf if score is None or math.isnan(score) else float(score)

@@ -151,6 +151,11 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     writer = MetricsWriter(out_dir, seeds, config.steps_per_iteration, on_row, offsets)
     graph = setup.graph.to_dict()
     extra = {"resumed_from_steps": offsets} if resume else {}
+    device = jax.devices()[0].device_kind
+
+    def steps_done(seed: int, iterations: int) -> int:
+        """Env steps of ``seed`` after ``iterations`` of this run, counting a resumed start."""
+        return offsets.get(seed, 0) + iterations * config.steps_per_iteration
 
     def snapshot(run: int, iteration: int, params: Any, stats: Any) -> None:
         """A periodic checkpoint of one seed, so a run stopped early still leaves its policy."""
@@ -159,8 +164,8 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         seed = seeds[run]
         checkpoint.save(out_dir / f"seed{seed}", config, params, stats, graph=graph, seed=seed,
                         final_return=recent_return(writer.rows.get(seed, [])),
-                        env_steps=offsets.get(seed, 0) + iteration * config.steps_per_iteration,
-                        partial=True, device=jax.devices()[0].device_kind, **extra)
+                        env_steps=steps_done(seed, iteration), partial=True, device=device,
+                        **extra)
 
     train = make_train(config, writer, setup, on_params=snapshot)
     # A resumed seed gets a fresh key stream (its start key folded with the steps already done).
@@ -194,20 +199,18 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         finals[s] = {"final_return": final, "params": params, "obs_stats": stats}
         if out_dir is not None:
             checkpoint.save(out_dir / f"seed{s}", config, params, stats, graph=graph, seed=s,
-                            final_return=final, env_steps=offsets.get(s, 0) +
-                            config.num_iterations * config.steps_per_iteration,
-                            device=jax.devices()[0].device_kind, **extra)
+                            final_return=final, env_steps=steps_done(s, config.num_iterations),
+                            device=device, **extra)
     best = max(seeds, key=lambda s: -math.inf if math.isnan(finals[s]["final_return"])
                else finals[s]["final_return"])
     if out_dir is not None:
         checkpoint.save(out_dir / "best", config, finals[best]["params"],
                         finals[best]["obs_stats"], graph=graph, seed=best,
                         final_return=finals[best]["final_return"],
-                        env_steps=offsets.get(best, 0) + config.num_iterations *
-                        config.steps_per_iteration, **extra)
+                        env_steps=steps_done(best, config.num_iterations), **extra)
         summary = {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best,
                    "env_steps_per_seed": config.num_iterations * config.steps_per_iteration,
-                   "device": jax.devices()[0].device_kind, **extra,
+                   "device": device, **extra,
                    "final_return": {str(s): finals[s]["final_return"] for s in seeds}}
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best, "seeds": finals,
