@@ -46,6 +46,8 @@ PLANS = {
                            job("CentipedeFour", "nervenet", 7e6)],
     "centipede-baselines": [job(e, m, 5e6) for m in ("mlp", "treenet")
                             for e in ("CentipedeSix", "CentipedeFour")],
+    "centipede-rest": [job("CentipedeSix", "nervenet", 8e6)]
+    + [job(e, m, 5e6) for m in ("mlp", "treenet") for e in ("CentipedeSix", "CentipedeFour")],
     "six-nervenet": [job("CentipedeSix", "nervenet", 8e6)],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
