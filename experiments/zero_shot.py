@@ -3,6 +3,8 @@
     python experiments/zero_shot.py --family snake            # or centipede
     python experiments/zero_shot.py --family snake --episodes 10 --docs /tmp/x   # quick look
     python experiments/zero_shot.py --family snake --pretrained   # Table 5.1: own-body reward
+    python experiments/zero_shot.py --family centipede --sources CentipedeSix \
+        --targets CentipedeEight,CpCentipedeEight --episodes 20   # a few rows only
 
 For each source agent and target agent: NerveNet, MLPAA, MLPP (both from the MLP checkpoint),
 TreeNet and Random, each evaluated over ``--episodes`` episodes under ``faithful`` physics for
@@ -179,6 +181,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--checkpoints", default="checkpoints")
     p.add_argument("--sources", default=None, help="comma-separated subset of source agents")
+    p.add_argument("--targets", default=None,
+                   help="comma-separated subset of target agents (the table's rows)")
     p.add_argument("--columns", default=",".join(COLUMNS), help="comma-separated models")
     p.add_argument("--record", default=None, help="default benchmarks/results/zero_shot_F.json")
     p.add_argument("--docs", default="docs")
@@ -215,6 +219,8 @@ def main(argv: list[str] | None = None) -> None:
     table: dict[tuple[str, str], dict] = {}
     for source in sources:
         for target in plan[source]:
+            if args.targets and target not in args.targets.split(","):
+                continue
             table[(source, target)] = {
                 col: evaluate_cell(col, source, target, Path(args.checkpoints), args.episodes,
                                    cache, save) for col in columns}

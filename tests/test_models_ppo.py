@@ -76,6 +76,38 @@ def test_mlpaa_keeps_the_shared_part():
     np.testing.assert_array_equal(pp["policy"][1]["w"], p6["policy"][1]["w"])
 
 
+def test_normaliser_of_new_nodes_pools_their_kind():
+    from nervenet_jax.evaluate import transfer_obs_stats
+    from nervenet_jax.ppo import RunningStats
+
+    eight = graph.from_mjcf(assets.all_models()["CentipedeEight"])
+    rng = np.random.default_rng(0)
+    mean = rng.normal(size=SIX.observation_size).astype(np.float32)
+    var = rng.uniform(0.5, 2.0, SIX.observation_size).astype(np.float32)
+    out = transfer_obs_stats(RunningStats(jnp.asarray(mean), jnp.asarray(var), jnp.ones(())),
+                             SIX, eight)
+    out_mean, out_var = np.asarray(out.mean), np.asarray(out.var)
+    six_nodes = {n: i for i, n in enumerate(SIX.node_names)}
+    for j, name in enumerate(eight.node_names):
+        obs = eight.node_obs[j]
+        if name in six_nodes:  # the same part: its own statistics
+            np.testing.assert_array_equal(out_mean[obs], mean[SIX.node_obs[six_nodes[name]]])
+            continue
+        same = [SIX.node_obs[i] for i, k in enumerate(SIX.node_kinds)
+                if k == eight.node_kinds[j] and len(SIX.node_obs[i]) == len(obs)]
+        assert same, f"{name} ({eight.node_kinds[j]}) has no counterpart in CentipedeSix"
+        m = np.mean([mean[o] for o in same], axis=0)
+        v = np.mean([var[o] + mean[o] ** 2 for o in same], axis=0) - m**2
+        np.testing.assert_allclose(out_mean[obs], m, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(out_var[obs], v, rtol=1e-4, atol=1e-5)
+    new = set(eight.node_names) - set(six_nodes)
+    assert {"body_3", "bodyupdown_3", "lefthip_6", "ankle_7"} <= new
+    same_body = transfer_obs_stats(RunningStats(jnp.asarray(mean), jnp.asarray(var),
+                                                jnp.ones(())), SIX, SIX)
+    covered = models.transfer.observation_map(SIX, SIX) >= 0
+    np.testing.assert_array_equal(np.asarray(same_body.mean)[covered], mean[covered])
+
+
 def test_bad_model_settings():
     with pytest.raises(ValueError, match="unknown model"):
         models.make_network("transformer", graph.pad(SIX))

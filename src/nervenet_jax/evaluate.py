@@ -64,12 +64,29 @@ def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | No
     template = net.init(jax.random.PRNGKey(1))
     params = models.transfer_params(cfg.model, ckpt.params, template, src.graph, dst_graph,
                                     transfer or "mlpaa")
-    obs_map = models.transfer.observation_map(src.graph, dst_graph)
-    valid = jnp.asarray(obs_map >= 0)
-    idx = np.where(obs_map >= 0, obs_map, 0)
-    stats = RunningStats(jnp.where(valid, ckpt.obs_stats.mean[idx], 0.0),
-                         jnp.where(valid, ckpt.obs_stats.var[idx], 1.0), ckpt.obs_stats.count)
+    stats = transfer_obs_stats(ckpt.obs_stats, src.graph, dst_graph)
     return Policy(env, net, params, stats, cfg.obs_clip, cfg.model)
+
+
+def transfer_obs_stats(stats: RunningStats, src: graph_lib.AgentGraph,
+                       dst: graph_lib.AgentGraph) -> RunningStats:
+    """The observation normaliser of ``src`` laid out for ``dst``.
+
+    Entries of same-named nodes are copied; entries of nodes new to ``dst`` get the pooled
+    mean and variance of that slot over the ``src`` nodes of the same kind (the nodes whose
+    weights they reuse), so their inputs are scaled as in training; the rest get 0 / 1.
+    """
+    src_idx = models.transfer.observation_sources(src, dst)
+    valid = jnp.asarray(src_idx >= 0)
+    idx = np.where(src_idx >= 0, src_idx, 0)
+    n = jnp.maximum(valid.sum(axis=1), 1)
+    mean_k, var_k = stats.mean[idx], stats.var[idx]
+    mean = jnp.where(valid, mean_k, 0.0).sum(axis=1) / n
+    second = jnp.where(valid, var_k + mean_k**2, 0.0).sum(axis=1) / n
+    any_valid = valid.any(axis=1)
+    return RunningStats(jnp.where(any_valid, mean, 0.0),
+                        jnp.where(any_valid, jnp.maximum(second - mean**2, 0.0), 1.0),
+                        stats.count)
 
 
 def make_actor(policy: Policy, deterministic: bool = False):

@@ -33,6 +33,30 @@ def observation_map(src: AgentGraph, dst: AgentGraph) -> np.ndarray:
     return out
 
 
+def observation_sources(src: AgentGraph, dst: AgentGraph) -> np.ndarray:
+    """For each observation entry of ``dst``, the ``src`` entries it takes its statistics from.
+
+    A ``(dst.observation_size, K)`` index array padded with -1. A node of the same name gives
+    its own entry (as ``observation_map``); a node new to ``dst`` (a torso or pod the source
+    never had) gives the same slot of every ``src`` node of its kind with as many entries, since
+    NerveNet and TreeNet drive it with the weights of that kind; otherwise none.
+    """
+    exact = observation_map(src, dst)
+    by_kind: dict[tuple[str, int], list[int]] = {}
+    for i, kind in enumerate(src.node_kinds):
+        by_kind.setdefault((kind, len(src.node_obs[i])), []).append(i)
+    rows: list[list[int]] = [[int(i)] if i >= 0 else [] for i in exact]
+    for j, kind in enumerate(dst.node_kinds):
+        obs = dst.node_obs[j]
+        if len(obs) == 0 or exact[obs[0]] >= 0:
+            continue
+        for slot, entry in enumerate(obs):
+            rows[entry] = [int(src.node_obs[i][slot])
+                           for i in by_kind.get((kind, len(obs)), [])]
+    width = max(1, max(len(r) for r in rows))
+    return np.array([r + [-1] * (width - len(r)) for r in rows], np.int64).reshape(-1, width)
+
+
 def action_map(src: AgentGraph, dst: AgentGraph) -> np.ndarray:
     """For each actuator of ``dst``, the actuator of ``src`` on the same-named node (or -1)."""
     src_act = {(src.node_names[n], int(s)): a
