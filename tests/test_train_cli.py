@@ -270,3 +270,25 @@ def test_cli_transfer_finetunes_against_scratch(root, tmp_path, capsys):
     with pytest.raises(SystemExit) as err:  # the network's shape is not a fine-tuning flag
         main(argv[:-1] + ["--finetune-hidden", "32"])
     assert err.value.code == 2
+
+
+def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
+    files = sorted((root / "checkpoints").glob("*/*/*/checkpoint.npz"))
+    listing = (root / "checkpoints" / "README.md").read_text()
+    found = set()
+    for f in files:
+        meta = checkpoint.read_meta(f)
+        model, env = f.parts[-4], f.parts[-3]
+        assert (meta["config"]["model"], meta["config"]["env"]) == (model, env), f
+        assert meta["config"]["profile"] in ("fast", "faithful"), f
+        assert f"`{model}/{env}/" in listing, f"{model}/{env} is not in checkpoints/README.md"
+        found.add((model, env))
+    for model in ("nervenet", "mlp", "treenet"):  # issue 5: every pre-training job shipped
+        assert {(model, e) for e in ("CentipedeFour", "CentipedeSix", "SnakeThree",
+                                      "SnakeFour")} <= found
+    ck = root / "checkpoints" / "nervenet" / "CentipedeSix"
+    assert main(["evaluate", str(ck), "--env", "CentipedeEight", "--episodes", "2",
+                 "--max-steps", "10", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["env"] == "CentipedeEight" and res["episodes"] == 2
+    assert np.isfinite(res["reward_mean"]) and 1 <= res["length_mean"] <= 10
