@@ -82,7 +82,7 @@ def test_normaliser_of_new_nodes_pools_their_kind():
 
     eight = graph.from_mjcf(assets.all_models()["CentipedeEight"])
     rng = np.random.default_rng(0)
-    mean = rng.normal(size=SIX.observation_size).astype(np.float32)
+    mean = (100 * rng.normal(size=SIX.observation_size)).astype(np.float32)  # |mean| >> std
     var = rng.uniform(0.5, 2.0, SIX.observation_size).astype(np.float32)
     out = transfer_obs_stats(RunningStats(jnp.asarray(mean), jnp.asarray(var), jnp.ones(())),
                              SIX, eight)
@@ -106,6 +106,7 @@ def test_normaliser_of_new_nodes_pools_their_kind():
                                                 jnp.ones(())), SIX, SIX)
     covered = models.transfer.observation_map(SIX, SIX) >= 0
     np.testing.assert_array_equal(np.asarray(same_body.mean)[covered], mean[covered])
+    np.testing.assert_array_equal(np.asarray(same_body.var)[covered], var[covered])
 
 
 def test_bad_model_settings():

@@ -82,10 +82,10 @@ def transfer_obs_stats(stats: RunningStats, src: graph_lib.AgentGraph,
     n = jnp.maximum(valid.sum(axis=1), 1)
     mean_k, var_k = stats.mean[idx], stats.var[idx]
     mean = jnp.where(valid, mean_k, 0.0).sum(axis=1) / n
-    second = jnp.where(valid, var_k + mean_k**2, 0.0).sum(axis=1) / n
+    # within-node variance plus the spread of the node means: exact for a single source
+    spread = jnp.where(valid, var_k + (mean_k - mean[:, None]) ** 2, 0.0).sum(axis=1) / n
     any_valid = valid.any(axis=1)
-    return RunningStats(jnp.where(any_valid, mean, 0.0),
-                        jnp.where(any_valid, jnp.maximum(second - mean**2, 0.0), 1.0),
+    return RunningStats(jnp.where(any_valid, mean, 0.0), jnp.where(any_valid, spread, 1.0),
                         stats.count)
 
 
