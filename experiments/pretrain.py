@@ -28,10 +28,12 @@ COMMON = dict(num_envs=1024, unroll_length=16, num_minibatches=8, update_epochs=
 SNAKE = dict(COMMON, gamma=0.999)
 
 
-def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "", **kw) -> dict:
+def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "",
+        snapshots: bool = False, **kw) -> dict:
     cfg = dict(COMMON, env=env, model=model, total_steps=int(steps))
     cfg.update(kw)
-    return {"name": f"{model}-{env}{tag}", "config": cfg, "seeds": list(seeds)}
+    return {"name": f"{model}-{env}{tag}", "config": cfg, "seeds": list(seeds),
+            "snapshots": snapshots}
 
 
 PLANS = {
@@ -49,6 +51,13 @@ PLANS = {
     "centipede-rest": [job("CentipedeSix", "nervenet", 8e6)]
     + [job(e, m, 5e6) for m in ("mlp", "treenet") for e in ("CentipedeSix", "CentipedeFour")],
     "six-nervenet": [job("CentipedeSix", "nervenet", 8e6)],
+    # 2,048 steps per update (the original's batch size), every periodic checkpoint kept, beside
+    # a SnakeThree run under faithful physics (for the faithful -> fast fidelity direction)
+    "six-small": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True,
+                      num_envs=256, unroll_length=8, num_minibatches=8, update_epochs=4,
+                      checkpoint_every=250),
+                  job("SnakeThree", "nervenet", 15e6, tag="-faithful",
+                      **dict(SNAKE, profile="faithful"))],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
@@ -93,6 +102,7 @@ def run_job(spec: dict, out: Path) -> None:
     run_dir = out / "runs" / spec["name"]
     resume = load_resume(spec["resume"], spec["seeds"]) if spec.get("resume") else None
     res = run_training(cfg, spec["seeds"], run_dir, resume=resume,
+                       keep_snapshots=spec.get("snapshots", False),
                        on_compiled=lambda s: print(f"{spec['name']} compiled in {s:.1f} s",
                                                    flush=True))
     steps = cfg.num_iterations * cfg.steps_per_iteration * len(spec["seeds"])

@@ -35,6 +35,8 @@ class BenchPlan:
     raw_steps: int = 64
     skip_train: bool = False
     batch_mode: str = "auto"
+    prop_steps: int = 4
+    message_passing: tuple[str, ...] = ("segment",)
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> BenchPlan:
@@ -45,7 +47,8 @@ class BenchPlan:
                    seeds=tuple(int(x) for x in split(args.seeds)),
                    unroll_length=args.unroll_length, iterations=args.iterations,
                    raw_steps=args.raw_steps, skip_train=args.skip_train,
-                   batch_mode=args.batch_mode)
+                   batch_mode=args.batch_mode, prop_steps=args.prop_steps,
+                   message_passing=split(args.message_passing))
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -59,6 +62,11 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--raw-steps", type=int, default=64, help="env steps timed for raw stepping")
     p.add_argument("--skip-train", action="store_true", help="raw env stepping only")
     p.add_argument("--batch-mode", default="auto", choices=["auto", "vmap", "map"])
+    p.add_argument("--prop-steps", type=int, default=4,
+                   help="GNN propagation steps (the shipped checkpoints use 2)")
+    p.add_argument("--message-passing", default="segment",
+                   help="comma-separated GNN message passing: segment (segment-sum over edges), "
+                   "dense (padded adjacency matmuls)")
     p.add_argument("--out", default="benchmarks/results", help="folder for the JSON records")
 
 
@@ -132,18 +140,22 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
                 one_seed_wall: dict[str, float] = {}
-                for model in models:
+                variants = [(m, mp) for m in models
+                            for mp in (plan.message_passing if m != "mlp" else ("segment",))]
+                for model, mp in variants:
                     for s in plan.seeds:
                         cfg = TrainConfig(env=env_name, model=model, num_envs=n,
                                           unroll_length=plan.unroll_length,
                                           total_steps=n * plan.unroll_length * plan.iterations,
                                           profile=profile, batch_mode=plan.batch_mode,
-                                          num_minibatches=4, update_epochs=4)
+                                          num_minibatches=4, update_epochs=4,
+                                          prop_steps=plan.prop_steps, message_passing=mp)
                         tr = training(cfg, s)
                         if s == 1:
-                            one_seed_wall[model] = tr["train_wall_s"]
-                        if s > 1 and model in one_seed_wall:
-                            tr["wall_ratio_vs_one_seed"] = tr["train_wall_s"] / one_seed_wall[model]
+                            one_seed_wall[(model, mp)] = tr["train_wall_s"]
+                        if s > 1 and (model, mp) in one_seed_wall:
+                            tr["wall_ratio_vs_one_seed"] = (tr["train_wall_s"]
+                                                            / one_seed_wall[(model, mp)])
                         tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / \
                             raw["raw_env_steps_per_s"]
                         records.append(_record(device, env_name, model, profile, n, s, raw, tr,
@@ -164,6 +176,9 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
         rec["unroll_length"] = cfg.unroll_length
         rec["update_epochs"] = cfg.update_epochs
         rec["num_minibatches"] = cfg.num_minibatches
+        if cfg.model != "mlp":
+            rec["prop_steps"] = cfg.prop_steps
+            rec["message_passing"] = cfg.message_passing
     return rec
 
 
@@ -171,7 +186,12 @@ def _write(record: dict, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dev = "".join(c if c.isalnum() else "-" for c in record["device"]).strip("-").lower()
-    name = (f"{dev}_{record['env']}_{record['model']}_{record['profile']}_"
+    variant = ""
+    if record.get("message_passing", "segment") != "segment":
+        variant += f"_{record['message_passing']}"
+    if record.get("prop_steps", 4) != 4:
+        variant += f"_t{record['prop_steps']}"
+    name = (f"{dev}_{record['env']}_{record['model']}{variant}_{record['profile']}_"
             f"n{record['num_envs']}_s{record['seeds']}.json")
     path = out / name
     path.write_text(json.dumps(record, indent=1))

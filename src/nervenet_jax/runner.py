@@ -126,13 +126,16 @@ def _check_resumable(config: TrainConfig, setup: Any, resume: dict) -> None:
 def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Path | None = None,
                  on_row: Callable[[int, dict], None] | None = None,
                  on_compiled: Callable[[float], None] | None = None,
-                 resume: dict[int, checkpoint.Checkpoint] | None = None) -> dict[str, Any]:
+                 resume: dict[int, checkpoint.Checkpoint] | None = None,
+                 keep_snapshots: bool = False) -> dict[str, Any]:
     """Train ``config`` for every seed at once (vmap), write metrics and checkpoints to ``out``.
 
     ``resume`` (seed -> checkpoint, see ``load_resume``) continues those seeds from their
     parameters and observation normaliser for ``config.total_steps`` more steps; the optimiser
     state starts afresh, and reported env steps count on from the checkpoint's. Returns the
-    compile time, the wall time and, per seed, the final metrics.
+    compile time, the wall time and, per seed, the final metrics. With ``keep_snapshots`` every
+    periodic checkpoint is also kept as ``seed<k>/snapshots/step<env steps>/`` (for studying
+    how transfer changes along training), not only overwritten.
     """
     config.validate()
     seeds = list(seeds)
@@ -162,10 +165,14 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         if out_dir is None:
             return
         seed = seeds[run]
-        checkpoint.save(out_dir / f"seed{seed}", config, params, stats, graph=graph, seed=seed,
-                        final_return=recent_return(writer.rows.get(seed, [])),
-                        env_steps=steps_done(seed, iteration), partial=True, device=device,
-                        **extra)
+        steps = steps_done(seed, iteration)
+        folders = [out_dir / f"seed{seed}"]
+        if keep_snapshots:
+            folders.append(out_dir / f"seed{seed}" / "snapshots" / f"step{steps:010d}")
+        for folder in folders:
+            checkpoint.save(folder, config, params, stats, graph=graph, seed=seed,
+                            final_return=recent_return(writer.rows.get(seed, [])),
+                            env_steps=steps, partial=True, device=device, **extra)
 
     train = make_train(config, writer, setup, on_params=snapshot)
     # A resumed seed gets a fresh key stream (its start key folded with the steps already done).

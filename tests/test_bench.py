@@ -1,0 +1,54 @@
+"""The benchmark grid: one record per configuration, with the fields issue 4 names."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from nervenet_jax import bench
+
+FIELDS = ("device", "env", "model", "profile", "num_envs", "seeds", "raw_env_steps_per_s",
+          "train_env_steps_per_s", "compile_s", "peak_memory_bytes")
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    plan = bench.BenchPlan(envs=("SnakeThree",), models=("mlp",), profiles=("fast",),
+                           num_envs=(2,), seeds=(1, 2), unroll_length=4, iterations=1,
+                           raw_steps=4)
+    return bench.run(plan, out), out
+
+
+def test_one_record_per_configuration_written_as_json(records):
+    recs, out = records
+    assert [(r["model"], r["seeds"]) for r in recs] == [("mlp", 1), ("mlp", 2)]
+    files = sorted(out.glob("*.json"))
+    assert [p.name.endswith(f"_SnakeThree_mlp_fast_n2_s{s}.json") for p, s in
+            zip(files, (1, 2), strict=True)] == [True, True]
+    for rec, path in zip(recs, files, strict=True):
+        assert json.loads(path.read_text()) == rec
+        for field in FIELDS[:-1]:
+            assert rec[field] is not None, field
+        assert rec["raw_env_steps_per_s"] > 0 and rec["train_env_steps_per_s"] > 0
+        assert rec["compile_s"] > 0 and rec["unroll_length"] == 4
+
+
+def test_multi_seed_record_has_its_wall_ratio(records):
+    one, two = records[0]
+    assert "wall_ratio_vs_one_seed" not in one
+    assert two["wall_ratio_vs_one_seed"] == pytest.approx(two["train_wall_s"] / one["train_wall_s"])
+    table = bench.render([one, two])
+    assert table.count("\n") == 3 and "SnakeThree" in table
+
+
+def test_gnn_variants_get_their_own_file_names(tmp_path):
+    rec = {"device": "NVIDIA H100 80GB HBM3", "env": "CentipedeSix", "model": "nervenet",
+           "profile": "fast", "num_envs": 4096, "seeds": 1, "message_passing": "dense",
+           "prop_steps": 2}
+    assert bench._write(rec, tmp_path).name == \
+        "nvidia-h100-80gb-hbm3_CentipedeSix_nervenet_dense_t2_fast_n4096_s1.json"
+    rec.update(message_passing="segment", prop_steps=4)
+    assert bench._write(rec, tmp_path).name == \
+        "nvidia-h100-80gb-hbm3_CentipedeSix_nervenet_fast_n4096_s1.json"
