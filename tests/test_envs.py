@@ -120,6 +120,31 @@ def test_batched_auto_reset_keeps_episode_statistics(centipede):
     assert envs.resolve_batch_mode(env, "auto", "gpu") == "vmap"
 
 
+def test_batched_auto_reset_from_a_pool(centipede):
+    env = centipede[0]
+    benv = envs.Batched(envs.AutoReset(env), "vmap")
+    pool = jax.jit(benv.reset_pool)(jax.random.split(jax.random.PRNGKey(1), 2))
+    pool_qpos = np.asarray(pool.data.qpos)
+
+    def from_pool(qpos) -> bool:
+        return all(np.any(np.all(pool_qpos == q, axis=-1)) for q in np.asarray(qpos))
+
+    s = jax.jit(benv.start_from)(pool, jax.random.split(jax.random.PRNGKey(0), 5))
+    assert s.obs.shape == (5, 97) and from_pool(s.data.qpos)
+    assert np.all(np.asarray(s.info["episode_length"]) == 0)
+    step = jax.jit(benv.step)
+    actions = jnp.zeros((5, env.action_size))
+    s = step(s, actions, pool)
+    assert not from_pool(s.data.qpos)  # one step moves every env off its start
+    for _ in range(MAX_STEPS - 1):
+        s = step(s, actions, pool)
+    assert np.all(np.asarray(s.done)) and np.all(np.asarray(s.info["steps"]) == 0)
+    assert np.all(np.asarray(s.info["episode"]["length"]) == MAX_STEPS)
+    assert from_pool(s.data.qpos)  # the new episodes start from pool entries
+    with pytest.raises(ValueError, match="AutoReset"):
+        envs.Batched(env, "vmap").step(s, actions, pool)
+
+
 # -- parity with C MuJoCo and the original reward formula, computed in NumPy ---------------------
 def c_step(env, qpos, qvel, action):
     m = env.mj_model

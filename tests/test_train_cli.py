@@ -75,10 +75,12 @@ def test_learning_rate_sweep_by_vmap():
     np.testing.assert_allclose(np.asarray(metrics["learning_rate"][:, 0]), [0.0, 1e-3])
 
 
-def test_treenet_trains():
-    cfg = dataclasses.replace(TINY, model="treenet", total_steps=128)
+def test_treenet_trains_with_a_reset_pool():
+    # 20-step episodes in 48 steps per env: each env restarts twice, from the pool of 4 starts
+    cfg = dataclasses.replace(TINY, model="treenet", total_steps=3 * 8 * 16, reset_pool=4)
     state, metrics = jax.jit(make_train(cfg))(jax.random.PRNGKey(0))
     assert np.all(np.isfinite(np.asarray(metrics["loss"])))
+    assert float(np.asarray(metrics["episodes"]).sum()) == 2 * cfg.num_envs
 
 
 def test_short_run_improves_the_return():
@@ -96,7 +98,8 @@ def test_invalid_configs_are_rejected_before_compiling():
     for bad, msg in [(dict(total_steps=0), "total_steps"), (dict(num_envs=-1), "num_envs"),
                      (dict(num_minibatches=3), "divisible"), (dict(model="gpt"), "model"),
                      (dict(env="Ant"), "environment"), (dict(model="random"), "random"),
-                     (dict(lr_schedule="cosine"), "lr_schedule")]:
+                     (dict(lr_schedule="cosine"), "lr_schedule"),
+                     (dict(reset_pool=-1), "reset_pool")]:
         with pytest.raises(ValueError, match=msg):
             make_train(dataclasses.replace(TINY, **bad))
     for n in (4, 5, 7):  # defaults are valid for any num_envs >= 4
@@ -273,16 +276,21 @@ def test_cli_transfer_finetunes_against_scratch(root, tmp_path, capsys):
 
 
 def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
-    files = sorted((root / "checkpoints").glob("*/*/*/checkpoint.npz"))
-    listing = (root / "checkpoints" / "README.md").read_text()
+    shipped = root / "checkpoints"
+    files = sorted(shipped.glob("*/*/*/checkpoint.npz"))
+    variants = sorted(shipped.glob("variants/*/*/*/*/checkpoint.npz"))
+    listing = (shipped / "README.md").read_text()
     found = set()
-    for f in files:
+    for f in files + variants:
         meta = checkpoint.read_meta(f)
         model, env = f.parts[-4], f.parts[-3]
         assert (meta["config"]["model"], meta["config"]["env"]) == (model, env), f
         assert meta["config"]["profile"] in ("fast", "faithful"), f
-        assert f"`{model}/{env}/" in listing, f"{model}/{env} is not in checkpoints/README.md"
-        found.add((model, env))
+        folder = f.parent.parent.relative_to(shipped).as_posix()
+        assert f"`{folder}/" in listing, f"{folder} is not in checkpoints/README.md"
+        if f in files:
+            found.add((model, env))
+    assert variants, "the variant checkpoints of docs/results.md are missing"
     for model in ("nervenet", "mlp", "treenet"):  # issue 5: every pre-training job shipped
         assert {(model, e) for e in ("CentipedeFour", "CentipedeSix", "SnakeThree",
                                       "SnakeFour")} <= found

@@ -37,6 +37,7 @@ class BenchPlan:
     batch_mode: str = "auto"
     prop_steps: int = 4
     message_passing: tuple[str, ...] = ("segment",)
+    reset_pool: int = 0
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> BenchPlan:
@@ -48,7 +49,7 @@ class BenchPlan:
                    unroll_length=args.unroll_length, iterations=args.iterations,
                    raw_steps=args.raw_steps, skip_train=args.skip_train,
                    batch_mode=args.batch_mode, prop_steps=args.prop_steps,
-                   message_passing=split(args.message_passing))
+                   message_passing=split(args.message_passing), reset_pool=args.reset_pool)
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -67,6 +68,9 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--message-passing", default="segment",
                    help="comma-separated GNN message passing: segment (segment-sum over edges), "
                    "dense (padded adjacency matmuls)")
+    p.add_argument("--reset-pool", type=int, default=0,
+                   help="restart finished episodes from a pool of this many initial states "
+                   "(TrainConfig.reset_pool; 0: fresh resets)")
     p.add_argument("--out", default="benchmarks/results", help="folder for the JSON records")
 
 
@@ -81,19 +85,29 @@ def peak_memory() -> int | None:
 
 
 def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
-                 batch_mode: str = "auto") -> dict[str, float]:
-    """Env steps/s under uniform random actions, and the compile time of the stepping loop."""
+                 batch_mode: str = "auto", reset_pool: int = 0) -> dict[str, float]:
+    """Env steps/s under uniform random actions, and the compile time of the stepping loop.
+
+    ``reset_pool`` > 0: episodes restart from a pool of initial states, as in training with
+    ``TrainConfig.reset_pool``.
+    """
     env = envs.make(env_name, profile=profile)
     batched = envs.Batched(envs.AutoReset(env), batch_mode)
 
     def run(key):
-        state = batched.reset(jax.random.split(key, num_envs))
+        pool = None
+        if reset_pool > 0:
+            k_pool, key = jax.random.split(key)
+            pool = batched.reset_pool(jax.random.split(k_pool, reset_pool))
+            state = batched.start_from(pool, jax.random.split(key, num_envs))
+        else:
+            state = batched.reset(jax.random.split(key, num_envs))
 
         def body(carry, _):
             s, k = carry
             k, sub = jax.random.split(k)
             a = jax.random.uniform(sub, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
-            s = batched.step(s, a)
+            s = batched.step(s, a, pool)
             return (s, k), s.reward
 
         (_, _), rewards = jax.lax.scan(body, (state, key), None, length=steps)
@@ -107,7 +121,7 @@ def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
     jax.block_until_ready(fn(jax.random.PRNGKey(2)))
     wall = time.perf_counter() - t0
     return {"raw_env_steps_per_s": num_envs * steps / wall, "raw_compile_s": compile_s,
-            "batch_mode": batched.mode}
+            "batch_mode": batched.mode, "reset_pool": reset_pool}
 
 
 def training(config: TrainConfig, seeds: int) -> dict[str, float]:
@@ -135,7 +149,8 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
     for env_name in plan.envs:
         for profile in plan.profiles:
             for n in plan.num_envs:
-                raw = raw_stepping(env_name, profile, n, plan.raw_steps, plan.batch_mode)
+                raw = raw_stepping(env_name, profile, n, plan.raw_steps, plan.batch_mode,
+                                   plan.reset_pool)
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
@@ -149,7 +164,8 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                                           total_steps=n * plan.unroll_length * plan.iterations,
                                           profile=profile, batch_mode=plan.batch_mode,
                                           num_minibatches=4, update_epochs=4,
-                                          prop_steps=plan.prop_steps, message_passing=mp)
+                                          prop_steps=plan.prop_steps, message_passing=mp,
+                                          reset_pool=plan.reset_pool)
                         tr = training(cfg, s)
                         if s == 1:
                             one_seed_wall[(model, mp)] = tr["train_wall_s"]
@@ -191,6 +207,8 @@ def _write(record: dict, out_dir: str | Path) -> Path:
         variant += f"_{record['message_passing']}"
     if record.get("prop_steps", 4) != 4:
         variant += f"_t{record['prop_steps']}"
+    if record.get("reset_pool"):
+        variant += f"_pool{record['reset_pool']}"
     name = (f"{dev}_{record['env']}_{record['model']}{variant}_{record['profile']}_"
             f"n{record['num_envs']}_s{record['seeds']}.json")
     path = out / name

@@ -68,6 +68,9 @@ class TrainConfig:
     profile: str = "faithful"
     max_episode_steps: int = 1000
     batch_mode: str = "auto"
+    # >0: finished episodes restart from a pool of this many initial states sampled once per
+    # run (a smaller, faster-compiling program); 0: from a freshly sampled state every time
+    reset_pool: int = 0
     # host side: hand the parameters to ``on_params`` every this many iterations (0: never)
     checkpoint_every: int = 0
 
@@ -112,6 +115,8 @@ class TrainConfig:
                 if self.model == "random" else ""
             raise ValueError(f"unknown model {self.model!r}{extra}; choose one of "
                              f"{list(TRAINABLE_MODELS)}")
+        if self.reset_pool < 0:
+            raise ValueError(f"reset_pool must be >= 0 (0: fresh resets), got {self.reset_pool}")
         if self.checkpoint_every < 0:
             raise ValueError(f"checkpoint_every must be >= 0, got {self.checkpoint_every}")
         for name in ("total_steps", "num_envs", "unroll_length", "num_minibatches",
@@ -249,14 +254,14 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         return norm_obs, action, distribution.log_prob(action, mean, log_std, act_mask), mean, \
             log_std, value
 
-    def rollout(ts: TrainState) -> tuple[TrainState, Transition]:
+    def rollout(ts: TrainState, pool: Any) -> tuple[TrainState, Transition]:
         def step(carry, _):
             env_state, key = carry
             key, k_act = jax.random.split(key)
             obs = env_state.obs
             norm_obs, action, logp, mean, log_std, value = policy_step(
                 ts.params, ts.obs_stats, obs, k_act)
-            nxt = benv.step(env_state, action[..., :n_act])
+            nxt = benv.step(env_state, action[..., :n_act], pool)
             ep = nxt.info["episode"]
             tr = Transition(obs, norm_obs, action, logp, mean, log_std, value,
                             nxt.reward * cfg.reward_scale, nxt.done.astype(jnp.float32),
@@ -322,8 +327,8 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
                                                 ts.iteration, ts.params, ts.obs_stats),
                      lambda: None)
 
-    def iteration(ts: TrainState, hyper: Hyper) -> tuple[TrainState, dict]:
-        ts, traj = rollout(ts)
+    def iteration(ts: TrainState, hyper: Hyper, pool: Any) -> tuple[TrainState, dict]:
+        ts, traj = rollout(ts, pool)
         _, _, next_values = net.apply(ts.params, observe(ts.obs_stats, traj.final_obs))
         adv, targets = gae(traj.reward, traj.value, next_values, traj.terminated, traj.done,
                            cfg.gamma, cfg.gae_lambda)
@@ -349,7 +354,13 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         hyper = hyper if hyper is not None else Hyper.from_config(cfg)
         k_init, k_env, k_train = jax.random.split(key, 3)
         params = net.init(k_init) if init is None else init[0]
-        env_state = benv.reset(jax.random.split(k_env, n_envs))
+        pool = None
+        if cfg.reset_pool > 0:
+            k_pool, k_env = jax.random.split(k_env)
+            pool = benv.reset_pool(jax.random.split(k_pool, cfg.reset_pool))
+            env_state = benv.start_from(pool, jax.random.split(k_env, n_envs))
+        else:
+            env_state = benv.reset(jax.random.split(k_env, n_envs))
         opt_state = optimizer.init(params)
         ts = TrainState(params, opt_state, init_stats(setup.padded.observation_size), env_state,
                         k_train, jnp.float32(cfg.kl_coef), jnp.float32(hyper.learning_rate),
@@ -360,7 +371,7 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
             ts = ts._replace(obs_stats=update_stats(ts.obs_stats, env_state.obs))
 
         def body(t: TrainState, i: jax.Array) -> tuple[TrainState, dict]:
-            t, metrics = iteration(t, hyper)
+            t, metrics = iteration(t, hyper, pool)
             snapshot(i, t, hyper)
             return t, metrics
 

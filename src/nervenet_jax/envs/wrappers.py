@@ -33,7 +33,11 @@ class AutoReset:
 
     def reset(self, key: jax.Array) -> State:
         key, sub = jax.random.split(key)
-        state = self.env.reset(sub)
+        return self.start(self.env.reset(sub), key)
+
+    @staticmethod
+    def start(state: State, key: jax.Array) -> State:
+        """An auto-reset state beginning at the wrapped env's fresh ``state``."""
         zero = jnp.zeros(())
         info = dict(state.info, rng=key, reset_key=key, final_obs=state.obs, episode_return=zero,
                     episode_length=jnp.zeros((), jnp.int32),
@@ -83,6 +87,14 @@ class AutoReset:
         return stepped.replace(data=data, obs=pick(fresh.obs, stepped.obs), info=info)
 
 
+def _pool_index(key: jax.Array, pool: State) -> jax.Array:
+    return jax.random.randint(key, (), 0, pool.reward.shape[0])
+
+
+def _pick(pool: State, index: jax.Array) -> State:
+    return jax.tree_util.tree_map(lambda x: x[index], pool)
+
+
 def _inner(state: State) -> State:
     """The wrapped environment's own view of an auto-reset state."""
     keep = ("steps", "x_start")
@@ -113,7 +125,11 @@ class Batched:
     """A batch of environments: ``reset(keys)`` and ``step(states, actions)`` over axis 0.
 
     Wrapping an ``AutoReset`` env, the batch is reset only on steps where some env is done,
-    so a vmapped batch does not pay for a reset on every step.
+    so a vmapped batch does not pay for a reset on every step. With a reset pool
+    (``reset_pool(keys)``, passed to ``start_from`` and ``step``) a finished episode restarts
+    from a pool entry picked at random instead of from a freshly sampled state, so the
+    program that holds ``step`` does not contain the reset's rejection sampling and
+    ``mjx.forward`` (about as much to compile as the physics step itself).
     """
 
     env: MjxEnv | AutoReset
@@ -129,14 +145,33 @@ class Batched:
     def reset(self, keys: jax.Array) -> State:
         return _batch(self.env.reset, self.mode)(keys)
 
-    def step(self, states: State, actions: jax.Array) -> State:
+    def reset_pool(self, keys: jax.Array) -> State:
+        """``len(keys)`` fresh initial states of the wrapped env (a pool to restart from)."""
+        return _batch(self._auto().env.reset, self.mode)(keys)
+
+    def start_from(self, pool: State, keys: jax.Array) -> State:
+        """Auto-reset states, one per key, each starting at a random entry of ``pool``."""
+        fresh = _pick(pool, jax.vmap(lambda k: _pool_index(k, pool))(keys))
+        return jax.vmap(AutoReset.start)(fresh, keys)
+
+    def _auto(self) -> AutoReset:
         if not isinstance(self.env, AutoReset):
+            raise ValueError("a reset pool needs a Batched(AutoReset(env))")
+        return self.env
+
+    def step(self, states: State, actions: jax.Array, pool: State | None = None) -> State:
+        if not isinstance(self.env, AutoReset):
+            if pool is not None:
+                raise ValueError("a reset pool needs a Batched(AutoReset(env))")
             return _batch(self.env.step, self.mode)(states, actions)
         auto = self.env
         stepped = _batch(auto._step_no_reset, self.mode)(states, actions)
 
         def reset_all() -> State:
-            return _batch(auto.env.reset, self.mode)(stepped.info["reset_key"])
+            keys = stepped.info["reset_key"]
+            if pool is not None:
+                return _pick(pool, jax.vmap(lambda k: _pool_index(k, pool))(keys))
+            return _batch(auto.env.reset, self.mode)(keys)
 
         fresh = jax.lax.cond(jnp.any(stepped.done), reset_all, lambda: _inner(stepped))
         return AutoReset._merge(stepped, fresh)
