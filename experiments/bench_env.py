@@ -36,7 +36,7 @@ def main() -> None:
                     rec = {"device": device, "env": env, "profile": profile, "num_envs": n,
                            "steps": args.steps, **({"note": args.note} if args.note else {}),
                            **bench.raw_stepping(env, profile, n, args.steps, mode)}
-                    dev = "".join(c if c.isalnum() else "-" for c in device).strip("-").lower()
+                    dev = bench.device_slug(device)
                     path = out / f"env_{dev}_{env}_{profile}_n{n}_{mode}.json"
                     path.write_text(json.dumps(rec, indent=1))
                     print(json.dumps(rec), flush=True)

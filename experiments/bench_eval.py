@@ -41,7 +41,7 @@ def main() -> None:
                "eval_s": time.perf_counter() - t0, **res,
                "peak_memory_bytes": bench.peak_memory(),
                **({"note": args.note} if args.note else {})}
-        dev = "".join(c if c.isalnum() else "-" for c in device).strip("-").lower()
+        dev = bench.device_slug(device)
         (out / f"eval_{dev}_{args.env}_{backend}.json").write_text(json.dumps(rec, indent=1))
         print(json.dumps(rec), flush=True)
 

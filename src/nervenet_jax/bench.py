@@ -79,6 +79,11 @@ def device_name() -> str:
     return d.device_kind if d.platform != "cpu" else f"cpu ({platform.processor() or 'x86_64'})"
 
 
+def device_slug(device: str) -> str:
+    """The device name as used in record file names (``nvidia-h100-80gb-hbm3``)."""
+    return "".join(c if c.isalnum() else "-" for c in device).strip("-").lower()
+
+
 def peak_memory() -> int | None:
     stats = jax.devices()[0].memory_stats() or {}
     return stats.get("peak_bytes_in_use")
@@ -201,7 +206,7 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
 def _write(record: dict, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    dev = "".join(c if c.isalnum() else "-" for c in record["device"]).strip("-").lower()
+    dev = device_slug(record["device"])
     variant = ""
     if record.get("message_passing", "segment") != "segment":
         variant += f"_{record['message_passing']}"

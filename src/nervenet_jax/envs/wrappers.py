@@ -87,11 +87,9 @@ class AutoReset:
         return stepped.replace(data=data, obs=pick(fresh.obs, stepped.obs), info=info)
 
 
-def _pool_index(key: jax.Array, pool: State) -> jax.Array:
-    return jax.random.randint(key, (), 0, pool.reward.shape[0])
-
-
-def _pick(pool: State, index: jax.Array) -> State:
+def _from_pool(pool: State, keys: jax.Array) -> State:
+    """One entry of ``pool`` per key, each picked uniformly at random."""
+    index = jax.vmap(lambda k: jax.random.randint(k, (), 0, pool.reward.shape[0]))(keys)
     return jax.tree_util.tree_map(lambda x: x[index], pool)
 
 
@@ -151,8 +149,7 @@ class Batched:
 
     def start_from(self, pool: State, keys: jax.Array) -> State:
         """Auto-reset states, one per key, each starting at a random entry of ``pool``."""
-        fresh = _pick(pool, jax.vmap(lambda k: _pool_index(k, pool))(keys))
-        return jax.vmap(AutoReset.start)(fresh, keys)
+        return jax.vmap(AutoReset.start)(_from_pool(pool, keys), keys)
 
     def _auto(self) -> AutoReset:
         if not isinstance(self.env, AutoReset):
@@ -170,7 +167,7 @@ class Batched:
         def reset_all() -> State:
             keys = stepped.info["reset_key"]
             if pool is not None:
-                return _pick(pool, jax.vmap(lambda k: _pool_index(k, pool))(keys))
+                return _from_pool(pool, keys)
             return _batch(auto.env.reset, self.mode)(keys)
 
         fresh = jax.lax.cond(jnp.any(stepped.done), reset_all, lambda: _inner(stepped))
