@@ -26,6 +26,10 @@ from pathlib import Path
 COMMON = dict(num_envs=1024, unroll_length=16, num_minibatches=8, update_epochs=4,
               prop_steps=2, profile="fast", checkpoint_every=25)
 SNAKE = dict(COMMON, gamma=0.999)
+# 2,048 env steps per update, as the original's batch (256 envs x 8), every 250 updates kept
+SMALL = dict(num_envs=256, unroll_length=8, num_minibatches=8, update_epochs=4,
+             checkpoint_every=250)
+SNAKE_SMALL = dict(SNAKE, **dict(SMALL, num_envs=128, unroll_length=16))
 
 
 def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "",
@@ -53,11 +57,14 @@ PLANS = {
     "six-nervenet": [job("CentipedeSix", "nervenet", 8e6)],
     # 2,048 steps per update (the original's batch size), every periodic checkpoint kept, beside
     # a SnakeThree run under faithful physics (for the faithful -> fast fidelity direction)
-    "six-small": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True,
-                      num_envs=256, unroll_length=8, num_minibatches=8, update_epochs=4,
-                      checkpoint_every=250),
+    "six-small": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True, **SMALL),
                   job("SnakeThree", "nervenet", 15e6, tag="-faithful",
                       **dict(SNAKE, profile="faithful"))],
+    # session 6: the CentipedeSix run above continued (--resume), and the Snakes at 2,048 steps
+    # per update (128 envs x 16: a longer unroll for gamma 0.999 than the Centipede's 8)
+    "small-batch": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True, **SMALL)]
+    + [job(e, "nervenet", 20e6, tag="-small", snapshots=True, **SNAKE_SMALL)
+       for e in ("SnakeThree", "SnakeFour")],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

@@ -123,14 +123,16 @@ def test_batched_auto_reset_keeps_episode_statistics(centipede):
 def test_batched_auto_reset_from_a_pool(centipede):
     env = centipede[0]
     benv = envs.Batched(envs.AutoReset(env), "vmap")
-    pool = jax.jit(benv.reset_pool)(jax.random.split(jax.random.PRNGKey(1), 2))
+    s, pool = jax.jit(benv.begin, static_argnums=(1, 2))(jax.random.PRNGKey(1), 5, 2)
     pool_qpos = np.asarray(pool.data.qpos)
+    assert pool_qpos.shape[0] == 2
 
     def from_pool(qpos) -> bool:
         return all(np.any(np.all(pool_qpos == q, axis=-1)) for q in np.asarray(qpos))
 
-    s = jax.jit(benv.start_from)(pool, jax.random.split(jax.random.PRNGKey(0), 5))
     assert s.obs.shape == (5, 97) and from_pool(s.data.qpos)
+    fresh, no_pool = jax.eval_shape(lambda k: benv.begin(k, 3), jax.random.PRNGKey(0))
+    assert no_pool is None and fresh.obs.shape == (3, 97)
     assert np.all(np.asarray(s.info["episode_length"]) == 0)
     step = jax.jit(benv.step)
     actions = jnp.zeros((5, env.action_size))

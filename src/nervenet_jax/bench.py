@@ -100,13 +100,8 @@ def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
     batched = envs.Batched(envs.AutoReset(env), batch_mode)
 
     def run(key):
-        pool = None
-        if reset_pool > 0:
-            k_pool, key = jax.random.split(key)
-            pool = batched.reset_pool(jax.random.split(k_pool, reset_pool))
-            state = batched.start_from(pool, jax.random.split(key, num_envs))
-        else:
-            state = batched.reset(jax.random.split(key, num_envs))
+        k_env, key = jax.random.split(key)
+        state, pool = batched.begin(k_env, num_envs, reset_pool)
 
         def body(carry, _):
             s, k = carry

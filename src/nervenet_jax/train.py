@@ -354,13 +354,7 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         hyper = hyper if hyper is not None else Hyper.from_config(cfg)
         k_init, k_env, k_train = jax.random.split(key, 3)
         params = net.init(k_init) if init is None else init[0]
-        pool = None
-        if cfg.reset_pool > 0:
-            k_pool, k_env = jax.random.split(k_env)
-            pool = benv.reset_pool(jax.random.split(k_pool, cfg.reset_pool))
-            env_state = benv.start_from(pool, jax.random.split(k_env, n_envs))
-        else:
-            env_state = benv.reset(jax.random.split(k_env, n_envs))
+        env_state, pool = benv.begin(k_env, n_envs, cfg.reset_pool)
         opt_state = optimizer.init(params)
         ts = TrainState(params, opt_state, init_stats(setup.padded.observation_size), env_state,
                         k_train, jnp.float32(cfg.kl_coef), jnp.float32(hyper.learning_rate),

@@ -151,6 +151,19 @@ class Batched:
         """Auto-reset states, one per key, each starting at a random entry of ``pool``."""
         return jax.vmap(AutoReset.start)(_from_pool(pool, keys), keys)
 
+    def begin(self, key: jax.Array, num_envs: int, pool_size: int = 0
+              ) -> tuple[State, State | None]:
+        """``num_envs`` starting states and the reset pool they restart from.
+
+        ``pool_size`` 0: fresh resets and no pool (``None``); otherwise a pool of that many
+        initial states, sampled once from ``key``, that the batch starts and restarts from.
+        """
+        if pool_size <= 0:
+            return self.reset(jax.random.split(key, num_envs)), None
+        k_pool, key = jax.random.split(key)
+        pool = self.reset_pool(jax.random.split(k_pool, pool_size))
+        return self.start_from(pool, jax.random.split(key, num_envs)), pool
+
     def _auto(self) -> AutoReset:
         if not isinstance(self.env, AutoReset):
             raise ValueError("a reset pool needs a Batched(AutoReset(env))")
