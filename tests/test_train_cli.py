@@ -179,7 +179,9 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
     more = tmp_path / "more"
     assert main(["train", "--resume", str(run), "--total-steps", "128", "--learning-rate",
                  "1e-12", "--out", str(more), "--no-progress"]) == 0
-    assert "resuming" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "resuming" in out and "settings changed from the checkpoint's: learning_rate" in out
+    assert "-> 1e-12" in out and "value function" not in out
     for s in (0, 1):
         before, after = checkpoint.load(run / f"seed{s}"), checkpoint.load(more / f"seed{s}")
         assert after.meta["env_steps"] == 384 and after.config.total_steps == 128

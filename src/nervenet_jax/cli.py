@@ -95,6 +95,12 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
+def _changed_settings(old: TrainConfig, new: TrainConfig) -> list[str]:
+    """``"name old -> new"`` for each setting a resumed run changes (its step budget aside)."""
+    a, b = old.to_dict(), new.to_dict()
+    return [f"{k} {a[k]} -> {b[k]}" for k in b if k != "total_steps" and a.get(k) != b[k]]
+
+
 # -- commands ----------------------------------------------------------------------------------
 def cmd_train(args: argparse.Namespace) -> int:
     import jax
@@ -109,6 +115,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         seeds = list(resume)
         done = {s: ck.meta.get("env_steps") for s, ck in resume.items()}
         print(f"resuming {args.resume}: env steps done per seed {done}")
+        changed = _changed_settings(next(iter(resume.values())).config, cfg)
+        if changed:
+            print("  settings changed from the checkpoint's: " + ", ".join(changed)
+                  + (" (the value function was trained under the old discount/reward scale)"
+                     if {"gamma", "reward_scale"} & {c.split()[0] for c in changed} else ""))
     else:
         cfg = config_from_args(args, backend)
         seeds = _seeds(args.seeds or "0")
