@@ -6,7 +6,8 @@ Usage (on the GPU machine):
 Each job (env, model, config, seeds) runs ``runner.run_training`` in a child process, so one
 job's XLA compile (CPU-bound) overlaps another's training on the GPU. Jobs start in plan order,
 ``--parallel`` at a time; at the deadline unfinished jobs are stopped. Finished runs (metrics,
-one checkpoint per seed and the best one) are packed into ``runs.tar.gz``; one record per job
+one checkpoint per seed and the best one) are packed into one ``runs-<job>.tar.gz`` each, below
+the device's 16 MiB per file; one record per job
 (device, throughput, compile time, peak GPU memory) goes to ``records.json``. Rewards under
 ``faithful`` physics are measured afterwards (``experiments/zero_shot.py``), not here.
 """
@@ -126,8 +127,38 @@ def run_job(spec: dict, out: Path) -> None:
     print(json.dumps({k: v for k, v in rec.items() if k != "config"}), flush=True)
 
 
+# The device returns files of at most 16 MiB (and 8 files): each job's archive stays below this.
+MAX_ARCHIVE_BYTES = 15 * 2**20
+
+
+def _snapshots(run: Path) -> list[Path]:
+    """The kept periodic checkpoints of a run, oldest first within each seed."""
+    return sorted(run.glob("seed*/snapshots/step*"))
+
+
+def pack_run(run: Path, archive: Path, limit: int = MAX_ARCHIVE_BYTES) -> int:
+    """``run`` into ``archive`` (as ``runs/<name>``), below ``limit`` bytes.
+
+    When too large, every other kept snapshot is left out until it fits (the final checkpoint,
+    ``best/`` and the metrics always go in). Returns the number of snapshots left out.
+    """
+    dropped: set[str] = set()  # archive names of the snapshot folders left out
+
+    def keep(info: tarfile.TarInfo) -> tarfile.TarInfo | None:
+        return None if info.name in dropped else info
+
+    while True:
+        with tarfile.open(archive, "w:gz") as tar:
+            tar.add(run, arcname=f"runs/{run.name}", filter=keep)
+        kept = [f"runs/{run.name}/{d.relative_to(run)}" for d in _snapshots(run)]
+        kept = [d for d in kept if d not in dropped]
+        if archive.stat().st_size <= limit or not kept:
+            return len(dropped)
+        dropped.update(kept[::2])
+
+
 def pack(out: Path, clean: bool = False) -> None:
-    """``runs/`` into ``runs.tar.gz`` and the per-job records into ``records.json``."""
+    """Each ``runs/<job>`` into ``runs-<job>.tar.gz``; the per-job records into ``records.json``."""
     runs = out / "runs"
     if runs.exists() and any(not (r / "best").exists() for r in runs.iterdir()):
         os.environ["JAX_PLATFORMS"] = "cpu"  # the children are gone; stay off the GPU
@@ -136,9 +167,11 @@ def pack(out: Path, clean: bool = False) -> None:
             if not (run / "best").exists():
                 print(f"{run.name}: stopped early, best periodic checkpoint: seed "
                       f"{finalize(run)}", flush=True)
-    if runs.exists():
-        with tarfile.open(out / "runs.tar.gz", "w:gz") as tar:
-            tar.add(runs, arcname="runs")
+    for run in sorted(runs.iterdir()) if runs.exists() else []:
+        left_out = pack_run(run, out / f"runs-{run.name}.tar.gz")
+        if left_out:
+            print(f"{run.name}: {left_out} snapshots left out of the archive (size limit)",
+                  flush=True)
     recs = [json.loads(p.read_text()) for p in sorted((out / "records").glob("*.json"))] \
         if (out / "records").exists() else []
     (out / "records.json").write_text(json.dumps(recs, indent=1))

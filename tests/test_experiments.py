@@ -1,0 +1,44 @@
+"""The experiment scripts' host-side helpers (no device, no compile)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import tarfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_pretrain_archive_stays_below_the_size_limit(tmp_path):
+    pretrain = _script("pretrain")
+    run = tmp_path / "runs" / "nervenet-SnakeThree-small"
+    for seed in (0, 1):
+        (run / f"seed{seed}").mkdir(parents=True)
+        (run / f"seed{seed}" / "checkpoint.npz").write_bytes(os.urandom(20_000))
+        (run / f"seed{seed}" / "metrics.jsonl").write_text('{"env_steps": 1}\n')
+        for step in range(6):  # incompressible snapshots: 12 x 20 kB
+            snap = run / f"seed{seed}" / "snapshots" / f"step{step:010d}"
+            snap.mkdir(parents=True)
+            (snap / "checkpoint.npz").write_bytes(os.urandom(20_000))
+    archive = tmp_path / "runs-x.tar.gz"
+    assert pretrain.pack_run(run, archive, limit=10**6) == 0  # fits: everything goes in
+    with tarfile.open(archive) as tar:
+        assert sum(n.endswith("checkpoint.npz") for n in tar.getnames()) == 14
+    left_out = pretrain.pack_run(run, archive, limit=150_000)
+    assert 0 < left_out < 12 and archive.stat().st_size <= 150_000
+    with tarfile.open(archive) as tar:
+        names = tar.getnames()
+    prefix = "runs/nervenet-SnakeThree-small"
+    for seed in (0, 1):  # the final checkpoints and the metrics are never left out
+        assert f"{prefix}/seed{seed}/checkpoint.npz" in names
+        assert f"{prefix}/seed{seed}/metrics.jsonl" in names
+    snaps = [n for n in names if "/snapshots/step" in n and n.endswith(".npz")]
+    assert len(snaps) == 12 - left_out
