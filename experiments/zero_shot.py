@@ -18,6 +18,7 @@ each table is drawn as a heat map ``docs/zero_shot_<family>_{reward,length}.png`
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import platform
 import sys
@@ -74,9 +75,18 @@ def seed_checkpoints(root: Path, model: str, source: str) -> list[Path]:
     return [single] if single.is_file() else []
 
 
+def fingerprint(path: Path) -> str:
+    """A short content hash of a checkpoint file (a cached cell is only reused for the same)."""
+    return hashlib.sha1(path.read_bytes()).hexdigest()[:16]
+
+
 def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: int,
-                  cache: dict, save) -> dict | None:
-    """Mean over seeds of one table cell; each seed's evaluation is cached by key."""
+                  cache: dict, save, refresh: bool = False) -> dict | None:
+    """Mean over seeds of one table cell; each seed's evaluation is cached by key.
+
+    A cached evaluation is reused only for the same checkpoint file (its ``fingerprint``);
+    ``refresh`` also re-evaluates cells cached before fingerprints were recorded.
+    """
     if column == "Random":
         paths: list[Path | None] = [None]
     else:
@@ -88,7 +98,11 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
         label = 'random' if path is None else (path.parent.name if path.parent.name.startswith(
             'seed') else 'best')
         key = f"{column}|{source}|{target}|{label}|{episodes}"
-        if key not in cache:
+        sha = None if path is None else fingerprint(path)
+        hit = cache.get(key)
+        stale = hit is not None and path is not None and (
+            hit.get("checkpoint_sha1", None if refresh else sha) != sha)
+        if hit is None or stale:
             t0 = time.perf_counter()
             if path is None:
                 policy = evaluate.random_policy(target)
@@ -96,7 +110,8 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
                 policy = evaluate.policy_for(checkpoint.load(path), target,
                                              SOURCES_OF[column][1], "faithful")
             res = evaluate.evaluate(policy, episodes, seed=0)
-            res.update(eval_s=time.perf_counter() - t0, checkpoint=str(path) if path else None)
+            res.update(eval_s=time.perf_counter() - t0, checkpoint=str(path) if path else None,
+                       checkpoint_sha1=sha)
             cache[key] = res
             save()
             print(f"{column:8s} {source} -> {target} ({label}): "
@@ -183,11 +198,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sources", default=None, help="comma-separated subset of source agents")
     p.add_argument("--targets", default=None,
                    help="comma-separated subset of target agents (the table's rows)")
-    p.add_argument("--columns", default=",".join(COLUMNS), help="comma-separated models")
+    p.add_argument("--columns", default=None,
+                   help="comma-separated models (default all); with --pretrained and "
+                   "--refresh, the ones to re-evaluate")
     p.add_argument("--record", default=None, help="default benchmarks/results/zero_shot_F.json")
     p.add_argument("--docs", default="docs")
     p.add_argument("--pretrained", action="store_true",
                    help="the pre-training table instead: each model on its own source agent")
+    p.add_argument("--refresh", action="store_true",
+                   help="re-evaluate the selected cells even where a cached result predates "
+                   "checkpoint fingerprints (changed checkpoints are re-evaluated anyway)")
     args = p.parse_args(argv)
     record = Path(args.record or f"benchmarks/results/zero_shot_{args.family}.json")
     cache = json.loads(record.read_text())["cells"] if record.exists() else {}
@@ -203,19 +223,22 @@ def main(argv: list[str] | None = None) -> None:
                                    or "x86_64 cpu", "cells": cache}, indent=1))
         tmp.replace(record)
 
+    def refresh(column: str) -> bool:
+        return args.refresh and (args.columns is None or column in args.columns.split(","))
+
     start = time.perf_counter()
     plan = FAMILIES[args.family]
     sources = args.sources.split(",") if args.sources else list(plan)
     docs = Path(args.docs)
     if args.pretrained:
         pre = {source: {col: evaluate_cell(col, source, source, Path(args.checkpoints),
-                                           args.episodes, cache, save)
+                                           args.episodes, cache, save, refresh(col))
                         for col in PRETRAINED_COLUMNS} for source in sources}
         write_block(docs / "results.md", args.family,
                     pretrained_markdown(args.family, pre, args.episodes, record), "pretrained")
         print(f"wrote {docs / 'results.md'} in {time.perf_counter() - start:.0f} s")
         return
-    columns = [c for c in args.columns.split(",") if c]
+    columns = [c for c in (args.columns or ",".join(COLUMNS)).split(",") if c]
     table: dict[tuple[str, str], dict] = {}
     for source in sources:
         for target in plan[source]:
@@ -223,7 +246,7 @@ def main(argv: list[str] | None = None) -> None:
                 continue
             table[(source, target)] = {
                 col: evaluate_cell(col, source, target, Path(args.checkpoints), args.episodes,
-                                   cache, save) for col in columns}
+                                   cache, save, refresh(col)) for col in columns}
     rows = [f"{s} -> {t}" for s, t in table]
     for metric in ("reward", "length"):
         values = np.array([[np.nan if table[k].get(c) is None else table[k][c][metric]

@@ -42,3 +42,32 @@ def test_pretrain_archive_stays_below_the_size_limit(tmp_path):
         assert f"{prefix}/seed{seed}/metrics.jsonl" in names
     snaps = [n for n in names if "/snapshots/step" in n and n.endswith(".npz")]
     assert len(snaps) == 12 - left_out
+
+
+def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
+    zero_shot = _script("zero_shot")
+    calls = []
+
+    def fake_evaluate(policy, episodes, seed):
+        calls.append(policy)
+        return {"reward_mean": float(len(calls)), "length_mean": 10.0, "episodes": episodes}
+
+    monkeypatch.setattr(zero_shot.checkpoint, "load", lambda path: path)
+    monkeypatch.setattr(zero_shot.evaluate, "policy_for", lambda ck, *a: ck)
+    monkeypatch.setattr(zero_shot.evaluate, "evaluate", fake_evaluate)
+    ck = tmp_path / "nervenet" / "SnakeThree" / "seed0" / "checkpoint.npz"
+    ck.parent.mkdir(parents=True)
+    ck.write_bytes(b"first")
+    cache: dict = {}
+
+    def cell(refresh: bool = False) -> float:
+        return zero_shot.evaluate_cell("NerveNet", "SnakeThree", "SnakeFour", tmp_path, 3,
+                                       cache, lambda: None, refresh)["reward"]
+
+    assert cell() == 1.0 and cell() == 1.0 and len(calls) == 1  # cached
+    ck.write_bytes(b"retrained")
+    assert cell() == 2.0 and len(calls) == 2  # a changed checkpoint is evaluated again
+    (entry,) = cache.values()
+    del entry["checkpoint_sha1"]  # a cell cached before fingerprints were recorded
+    assert cell() == 2.0 and len(calls) == 2
+    assert cell(refresh=True) == 3.0 and cell() == 3.0 and len(calls) == 3
