@@ -10,7 +10,8 @@ For each source agent and target agent: NerveNet, MLPAA, MLPP (both from the MLP
 TreeNet and Random, each evaluated over ``--episodes`` episodes under ``faithful`` physics for
 every pre-trained seed found in ``checkpoints/<model>/<Source>/seed*/`` (or the single
 ``checkpoints/<model>/<Source>/checkpoint.npz``), then averaged over seeds. Results are cached
-cell by cell in ``benchmarks/results/zero_shot_<family>.json`` (rerunning resumes), the tables
+cell by cell in ``benchmarks/results/zero_shot_<family>.json`` (rerunning resumes; a cell is
+reused only for the checkpoint file it was measured on, by content hash), the tables
 replace the block between ``<!-- zero-shot:<family> -->`` markers in ``docs/results.md``, and
 each table is drawn as a heat map ``docs/zero_shot_<family>_{reward,length}.png``.
 """
