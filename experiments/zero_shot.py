@@ -82,11 +82,13 @@ def fingerprint(path: Path) -> str:
 
 
 def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: int,
-                  cache: dict, save, refresh: bool = False) -> dict | None:
+                  cache: dict, save, refresh: bool = False,
+                  evaluate_missing: bool = True) -> dict | None:
     """Mean over seeds of one table cell; each seed's evaluation is cached by key.
 
     A cached evaluation is reused only for the same checkpoint file (its ``fingerprint``);
-    ``refresh`` also re-evaluates cells cached before fingerprints were recorded.
+    ``refresh`` also re-evaluates cells cached before fingerprints were recorded. With
+    ``evaluate_missing=False`` a cell not (validly) cached for every seed is None.
     """
     if column == "Random":
         paths: list[Path | None] = [None]
@@ -103,6 +105,8 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
         hit = cache.get(key)
         stale = hit is not None and path is not None and (
             hit.get("checkpoint_sha1", None if refresh else sha) != sha)
+        if (hit is None or stale) and not evaluate_missing:
+            return None
         if hit is None or stale:
             t0 = time.perf_counter()
             if path is None:
@@ -200,8 +204,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--targets", default=None,
                    help="comma-separated subset of target agents (the table's rows)")
     p.add_argument("--columns", default=None,
-                   help="comma-separated models (default all); with --pretrained and "
-                   "--refresh, the ones to re-evaluate")
+                   help="comma-separated models to evaluate (default all; the others are "
+                   "shown from the cache); with --refresh, the ones to re-evaluate")
     p.add_argument("--record", default=None, help="default benchmarks/results/zero_shot_F.json")
     p.add_argument("--docs", default="docs")
     p.add_argument("--pretrained", action="store_true",
@@ -245,9 +249,11 @@ def main(argv: list[str] | None = None) -> None:
         for target in plan[source]:
             if args.targets and target not in args.targets.split(","):
                 continue
+            # every column is shown; those not selected only from valid cached cells
             table[(source, target)] = {
                 col: evaluate_cell(col, source, target, Path(args.checkpoints), args.episodes,
-                                   cache, save, refresh(col)) for col in columns}
+                                   cache, save, refresh(col), col in columns)
+                for col in COLUMNS}
     rows = [f"{s} -> {t}" for s, t in table]
     for metric in ("reward", "length"):
         values = np.array([[np.nan if table[k].get(c) is None else table[k][c][metric]

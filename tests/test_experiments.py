@@ -71,3 +71,7 @@ def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     del entry["checkpoint_sha1"]  # a cell cached before fingerprints were recorded
     assert cell() == 2.0 and len(calls) == 2
     assert cell(refresh=True) == 3.0 and cell() == 3.0 and len(calls) == 3
+    ck.write_bytes(b"once more")  # a column shown from the cache only: no stale cell
+    assert zero_shot.evaluate_cell("NerveNet", "SnakeThree", "SnakeFour", tmp_path, 3, cache,
+                                   lambda: None, evaluate_missing=False) is None
+    assert len(calls) == 3
