@@ -103,8 +103,10 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
         key = f"{column}|{source}|{target}|{label}|{episodes}"
         sha = None if path is None else fingerprint(path)
         hit = cache.get(key)
-        stale = hit is not None and path is not None and (
-            hit.get("checkpoint_sha1", None if refresh else sha) != sha)
+        # stale: measured on another file, or (with refresh) before fingerprints were kept
+        cached_sha = None if hit is None else hit.get("checkpoint_sha1")
+        stale = sha is not None and hit is not None and (
+            cached_sha != sha if cached_sha is not None else refresh)
         if (hit is None or stale) and not evaluate_missing:
             return None
         if hit is None or stale:

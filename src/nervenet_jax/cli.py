@@ -95,10 +95,10 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
-def _changed_settings(old: TrainConfig, new: TrainConfig) -> list[str]:
-    """``"name old -> new"`` for each setting a resumed run changes (its step budget aside)."""
+def _changed_settings(old: TrainConfig, new: TrainConfig) -> dict[str, tuple[Any, Any]]:
+    """``name -> (old, new)`` for each setting a resumed run changes (its step budget aside)."""
     a, b = old.to_dict(), new.to_dict()
-    return [f"{k} {a[k]} -> {b[k]}" for k in b if k != "total_steps" and a.get(k) != b[k]]
+    return {k: (a.get(k), b[k]) for k in b if k != "total_steps" and a.get(k) != b[k]}
 
 
 # -- commands ----------------------------------------------------------------------------------
@@ -117,9 +117,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"resuming {args.resume}: env steps done per seed {done}")
         changed = _changed_settings(next(iter(resume.values())).config, cfg)
         if changed:
-            print("  settings changed from the checkpoint's: " + ", ".join(changed)
+            print("  settings changed from the checkpoint's: "
+                  + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in changed.items())
                   + (" (the value function was trained under the old discount/reward scale)"
-                     if {"gamma", "reward_scale"} & {c.split()[0] for c in changed} else ""))
+                     if {"gamma", "reward_scale"} & changed.keys() else ""))
     else:
         cfg = config_from_args(args, backend)
         seeds = _seeds(args.seeds or "0")
