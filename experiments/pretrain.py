@@ -31,6 +31,8 @@ SNAKE = dict(COMMON, gamma=0.999)
 SMALL = dict(num_envs=256, unroll_length=8, num_minibatches=8, update_epochs=4,
              checkpoint_every=250)
 SNAKE_SMALL = dict(SNAKE, **dict(SMALL, num_envs=128, unroll_length=16))
+# the recipe of the CPU-trained NerveNet Snakes (checkpoints/README.md): 32 envs x 64, gamma 0.99
+SNAKE_CPU = dict(COMMON, num_envs=32, unroll_length=64, num_minibatches=4, checkpoint_every=100)
 
 
 def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "",
@@ -66,6 +68,12 @@ PLANS = {
     "small-batch": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True, **SMALL)]
     + [job(e, "nervenet", 20e6, tag="-small", snapshots=True, **SNAKE_SMALL)
        for e in ("SnakeThree", "SnakeFour")],
+    # session 7: the CentipedeSix run above continued with a pool of start states (a shorter
+    # compile), and the CPU-trained NerveNet Snakes continued on their own recipe
+    "session7": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True,
+                     **dict(SMALL, reset_pool=4096)),
+                 job("SnakeThree", "nervenet", 12e6, tag="-cpu-recipe", **SNAKE_CPU),
+                 job("SnakeFour", "nervenet", 7e6, tag="-cpu-recipe", **SNAKE_CPU)],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

@@ -52,3 +52,7 @@ def test_gnn_variants_get_their_own_file_names(tmp_path):
     rec.update(message_passing="segment", prop_steps=4)
     assert bench._write(rec, tmp_path).name == \
         "nvidia-h100-80gb-hbm3_CentipedeSix_nervenet_fast_n4096_s1.json"
+    rec.update(matmul_precision="bf16x3", typed_matmul="select", reset_pool=4096)
+    assert bench._write(rec, tmp_path).name == \
+        "nvidia-h100-80gb-hbm3_CentipedeSix_nervenet_bf16x3_select_pool4096_fast_n4096_s1.json"
+    assert "bf16x3_select_pool4096" in bench.render([rec])

@@ -109,6 +109,32 @@ def test_normaliser_of_new_nodes_pools_their_kind():
     np.testing.assert_array_equal(np.asarray(same_body.var)[covered], var[covered])
 
 
+@pytest.mark.parametrize("spec", [
+    models.GNNSpec(prop_steps=2, output="per_kind"),
+    models.GNNSpec(prop_steps=2, message_passing="dense", value="gnn"),
+])
+def test_typed_matmuls_agree(spec):
+    """gather, select and stack compute the same network (every typed layer, segment and dense)."""
+    net = models.make_network("nervenet", graph.pad(SIX), spec)
+    params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
+    ref = net.apply(params, OBS)
+    for impl in models.TYPED_MATMULS[1:]:
+        other = models.make_network("nervenet", graph.pad(SIX), spec._replace(typed_matmul=impl))
+        for a, b in zip(other.apply(params, OBS), ref):
+            np.testing.assert_allclose(a, b, atol=2e-5)
+
+
+def test_matmul_precision_names():
+    from nervenet_jax.models.layers import dot_precision
+
+    assert dot_precision("float32") == "highest"
+    # a CPU computes every named precision in float32 (XLA:CPU rejects the bf16 splits)
+    assert dot_precision("bf16x3") == ("highest" if jax.default_backend() == "cpu"
+                                       else "BF16_BF16_F32_X3")
+    with pytest.raises(ValueError, match="matmul precision"):
+        dot_precision("tf32")
+
+
 def test_bad_model_settings():
     with pytest.raises(ValueError, match="unknown model"):
         models.make_network("transformer", graph.pad(SIX))
@@ -116,6 +142,10 @@ def test_bad_model_settings():
         models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(aggregation="median"))
     with pytest.raises(ValueError, match="star graph"):
         models.make_network("treenet", graph.pad(SIX))
+    with pytest.raises(ValueError, match="typed matmul"):
+        models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(typed_matmul="loop"))
+    with pytest.raises(ValueError, match="matmul precision"):
+        models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(matmul_precision="tf32"))
 
 
 def test_gae_against_a_hand_computed_case():

@@ -99,7 +99,9 @@ def test_invalid_configs_are_rejected_before_compiling():
                      (dict(num_minibatches=3), "divisible"), (dict(model="gpt"), "model"),
                      (dict(env="Ant"), "environment"), (dict(model="random"), "random"),
                      (dict(lr_schedule="cosine"), "lr_schedule"),
-                     (dict(reset_pool=-1), "reset_pool")]:
+                     (dict(reset_pool=-1), "reset_pool"),
+                     (dict(matmul_precision="tf32"), "matmul_precision"),
+                     (dict(model="mlp", typed_matmul="loop"), "typed_matmul")]:
         with pytest.raises(ValueError, match=msg):
             make_train(dataclasses.replace(TINY, **bad))
     for n in (4, 5, 7):  # defaults are valid for any num_envs >= 4

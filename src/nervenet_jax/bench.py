@@ -37,6 +37,8 @@ class BenchPlan:
     batch_mode: str = "auto"
     prop_steps: int = 4
     message_passing: tuple[str, ...] = ("segment",)
+    matmul_precision: tuple[str, ...] = ("float32",)
+    typed_matmul: str = "gather"
     reset_pool: int = 0
 
     @classmethod
@@ -49,7 +51,9 @@ class BenchPlan:
                    unroll_length=args.unroll_length, iterations=args.iterations,
                    raw_steps=args.raw_steps, skip_train=args.skip_train,
                    batch_mode=args.batch_mode, prop_steps=args.prop_steps,
-                   message_passing=split(args.message_passing), reset_pool=args.reset_pool)
+                   message_passing=split(args.message_passing),
+                   matmul_precision=split(args.matmul_precision),
+                   typed_matmul=args.typed_matmul, reset_pool=args.reset_pool)
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -68,6 +72,12 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--message-passing", default="segment",
                    help="comma-separated GNN message passing: segment (segment-sum over edges), "
                    "dense (padded adjacency matmuls)")
+    p.add_argument("--matmul-precision", default="float32",
+                   help="comma-separated network matmul precisions: float32, bf16x3, bf16x6 "
+                   "(TrainConfig.matmul_precision)")
+    p.add_argument("--typed-matmul", default="gather",
+                   help="how typed (per node / edge type) layers are computed: gather, select, "
+                   "stack (TrainConfig.typed_matmul)")
     p.add_argument("--reset-pool", type=int, default=0,
                    help="restart finished episodes from a pool of this many initial states "
                    "(TrainConfig.reset_pool; 0: fresh resets)")
@@ -155,9 +165,10 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
                 one_seed_wall: dict[tuple[str, str], float] = {}
-                variants = [(m, mp) for m in models
-                            for mp in (plan.message_passing if m != "mlp" else ("segment",))]
-                for model, mp in variants:
+                variants = [(m, mp, prec) for m in models
+                            for mp in (plan.message_passing if m != "mlp" else ("segment",))
+                            for prec in plan.matmul_precision]
+                for model, mp, prec in variants:
                     for s in plan.seeds:
                         cfg = TrainConfig(env=env_name, model=model, num_envs=n,
                                           unroll_length=plan.unroll_length,
@@ -165,13 +176,15 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                                           profile=profile, batch_mode=plan.batch_mode,
                                           num_minibatches=4, update_epochs=4,
                                           prop_steps=plan.prop_steps, message_passing=mp,
+                                          matmul_precision=prec,
+                                          typed_matmul=plan.typed_matmul,
                                           reset_pool=plan.reset_pool)
                         tr = training(cfg, s)
                         if s == 1:
-                            one_seed_wall[(model, mp)] = tr["train_wall_s"]
-                        if s > 1 and (model, mp) in one_seed_wall:
+                            one_seed_wall[(model, mp, prec)] = tr["train_wall_s"]
+                        if s > 1 and (model, mp, prec) in one_seed_wall:
                             tr["wall_ratio_vs_one_seed"] = (tr["train_wall_s"]
-                                                            / one_seed_wall[(model, mp)])
+                                                            / one_seed_wall[(model, mp, prec)])
                         tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / \
                             raw["raw_env_steps_per_s"]
                         records.append(_record(device, env_name, model, profile, n, s, raw, tr,
@@ -192,25 +205,37 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
         rec["unroll_length"] = cfg.unroll_length
         rec["update_epochs"] = cfg.update_epochs
         rec["num_minibatches"] = cfg.num_minibatches
+        rec["matmul_precision"] = cfg.matmul_precision
         if cfg.model != "mlp":
             rec["prop_steps"] = cfg.prop_steps
             rec["message_passing"] = cfg.message_passing
+            rec["typed_matmul"] = cfg.typed_matmul
     return rec
+
+
+def variant(record: dict) -> str:
+    """The settings a record differs in from the bench defaults, e.g. ``dense_t2_bf16x3``."""
+    parts = []
+    if record.get("message_passing", "segment") != "segment":
+        parts.append(record["message_passing"])
+    if record.get("prop_steps", 4) != 4:
+        parts.append(f"t{record['prop_steps']}")
+    if record.get("matmul_precision", "float32") != "float32":
+        parts.append(record["matmul_precision"])
+    if record.get("typed_matmul", "gather") != "gather":
+        parts.append(record["typed_matmul"])
+    if record.get("reset_pool"):
+        parts.append(f"pool{record['reset_pool']}")
+    return "_".join(parts)
 
 
 def _write(record: dict, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dev = device_slug(record["device"])
-    variant = ""
-    if record.get("message_passing", "segment") != "segment":
-        variant += f"_{record['message_passing']}"
-    if record.get("prop_steps", 4) != 4:
-        variant += f"_t{record['prop_steps']}"
-    if record.get("reset_pool"):
-        variant += f"_pool{record['reset_pool']}"
-    name = (f"{dev}_{record['env']}_{record['model']}{variant}_{record['profile']}_"
-            f"n{record['num_envs']}_s{record['seeds']}.json")
+    v = variant(record)
+    name = (f"{dev}_{record['env']}_{record['model']}{'_' + v if v else ''}_"
+            f"{record['profile']}_n{record['num_envs']}_s{record['seeds']}.json")
     path = out / name
     path.write_text(json.dumps(record, indent=1))
     return path
@@ -222,14 +247,15 @@ def load_records(folder: str | Path) -> list[dict]:
 
 def render(records: Sequence[dict]) -> str:
     """A markdown table of records (one row each)."""
-    cols = ["device", "env", "model", "profile", "num_envs", "seeds", "raw_env_steps_per_s",
+    cols = ["device", "env", "model", "variant", "profile", "num_envs", "seeds",
+            "raw_env_steps_per_s",
             "train_env_steps_per_s", "train_over_raw", "wall_ratio_vs_one_seed", "compile_s",
             "peak_memory_bytes"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in records:
         cells = []
         for c in cols:
-            v = r.get(c)
+            v = variant(r) if c == "variant" else r.get(c)
             if isinstance(v, float):
                 v = f"{v:,.2f}" if v < 100 else f"{v:,.0f}"
             elif isinstance(v, int) and c == "peak_memory_bytes":

@@ -64,6 +64,10 @@ class TrainConfig:
     output: str = "shared"
     value: str = "mlp"
     mlp_hidden: tuple[int, ...] = (64, 64)
+    # every network matmul: float32 (default), or bf16x3 / bf16x6 (tensor-core splits of float32)
+    matmul_precision: str = "float32"
+    # how per-type layers are computed (same values, different speed): gather, select, stack
+    typed_matmul: str = "gather"
     # physics
     profile: str = "faithful"
     max_episode_steps: int = 1000
@@ -142,6 +146,12 @@ class TrainConfig:
         for name in ("learning_rate", "kl_target", "clip_eps", "max_grad_norm", "obs_clip"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.matmul_precision not in models.MATMUL_PRECISIONS:
+            raise ValueError(f"unknown matmul_precision {self.matmul_precision!r}; choose one of "
+                             f"{list(models.MATMUL_PRECISIONS)}")
+        if self.typed_matmul not in models.TYPED_MATMULS:
+            raise ValueError(f"unknown typed_matmul {self.typed_matmul!r}; choose one of "
+                             f"{list(models.TYPED_MATMULS)}")
         if self.model in ("nervenet", "treenet"):
             models.check_spec(self.gnn_spec())
 
@@ -224,6 +234,47 @@ def _set_lr(opt_state: Any, lr: jax.Array) -> Any:
     return (clip_state, adam_state._replace(hyperparams=hp))
 
 
+def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
+             optimizer: optax.GradientTransformation,
+             ) -> Callable[[TrainState, Batch, Hyper], tuple[TrainState, dict]]:
+    """The PPO update of one iteration: ``update_epochs`` passes of shuffled minibatch steps.
+
+    ``sgd(ts, batch, hyper)`` reads ``params``, ``opt_state``, ``key``, ``lr`` and ``kl_coef``
+    of ``ts`` and returns it with new parameters, optimiser state and key, and the mean losses.
+    """
+
+    def sgd(ts: TrainState, batch: Batch, hyper: Hyper) -> tuple[TrainState, dict]:
+        loss_cfg = LossConfig(hyper.clip_eps, cfg.value_coef, hyper.entropy_coef,
+                              cfg.normalize_advantages)
+        grad_fn = jax.value_and_grad(
+            lambda p, mb: ppo_loss(net.apply, p, mb, act_mask, ts.kl_coef, loss_cfg),
+            has_aux=True)
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            perm = jax.random.permutation(key, cfg.steps_per_iteration)
+            shuffled = jax.tree_util.tree_map(
+                lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), batch)
+
+            def minibatch(carry, mb):
+                params, opt_state = carry
+                (_, info), grads = grad_fn(params, mb)
+                updates, opt_state = optimizer.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), info
+
+            return jax.lax.scan(minibatch, (params, opt_state), shuffled)
+
+        key, k_epochs = jax.random.split(ts.key)
+        opt_state = _set_lr(ts.opt_state, ts.lr)
+        (params, opt_state), infos = jax.lax.scan(
+            epoch, (ts.params, opt_state), jax.random.split(k_epochs, cfg.update_epochs))
+        info = jax.tree_util.tree_map(jnp.mean, infos)
+        last_kl = jnp.mean(infos["kl"][-1])
+        return ts._replace(params=params, opt_state=opt_state, key=key), dict(info, kl=last_kl)
+
+    return sgd
+
+
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
 ParamsCallback = Callable[[int, int, Any, RunningStats], None]
 
@@ -273,34 +324,7 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
                                               length=cfg.unroll_length)
         return ts._replace(env_state=env_state, key=key), traj
 
-    def sgd(ts: TrainState, batch: Batch, hyper: Hyper) -> tuple[TrainState, dict]:
-        loss_cfg = LossConfig(hyper.clip_eps, cfg.value_coef, hyper.entropy_coef,
-                              cfg.normalize_advantages)
-        grad_fn = jax.value_and_grad(
-            lambda p, mb: ppo_loss(net.apply, p, mb, act_mask, ts.kl_coef, loss_cfg),
-            has_aux=True)
-
-        def epoch(carry, key):
-            params, opt_state = carry
-            perm = jax.random.permutation(key, cfg.steps_per_iteration)
-            shuffled = jax.tree_util.tree_map(
-                lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), batch)
-
-            def minibatch(carry, mb):
-                params, opt_state = carry
-                (_, info), grads = grad_fn(params, mb)
-                updates, opt_state = optimizer.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), info
-
-            return jax.lax.scan(minibatch, (params, opt_state), shuffled)
-
-        key, k_epochs = jax.random.split(ts.key)
-        opt_state = _set_lr(ts.opt_state, ts.lr)
-        (params, opt_state), infos = jax.lax.scan(
-            epoch, (ts.params, opt_state), jax.random.split(k_epochs, cfg.update_epochs))
-        info = jax.tree_util.tree_map(jnp.mean, infos)
-        last_kl = jnp.mean(infos["kl"][-1])
-        return ts._replace(params=params, opt_state=opt_state, key=key), dict(info, kl=last_kl)
+    sgd = make_sgd(cfg, net, act_mask, optimizer)
 
     def adapt(ts: TrainState, kl: jax.Array, hyper: Hyper) -> TrainState:
         kl_coef = ts.kl_coef

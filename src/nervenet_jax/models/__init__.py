@@ -1,5 +1,6 @@
 """Actor-critic networks over agent graphs: NerveNet, TreeNet, MLP and Random."""
 
+from nervenet_jax.models.layers import MATMUL_PRECISIONS, TYPED_MATMULS
 from nervenet_jax.models.networks import (
     AGGREGATIONS,
     MESSAGE_PASSING,
@@ -14,6 +15,6 @@ from nervenet_jax.models.networks import (
 )
 from nervenet_jax.models.transfer import TRANSFER_MODES, pad_params, transfer_params
 
-__all__ = ["AGGREGATIONS", "MESSAGE_PASSING", "MODELS", "OUTPUT_MODES", "TRANSFER_MODES",
-           "UPDATES", "VALUE_MODES", "GNNSpec", "Network", "check_spec", "make_network",
-           "pad_params", "transfer_params"]
+__all__ = ["AGGREGATIONS", "MATMUL_PRECISIONS", "MESSAGE_PASSING", "MODELS", "OUTPUT_MODES",
+           "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES", "VALUE_MODES", "GNNSpec", "Network",
+           "check_spec", "make_network", "pad_params", "transfer_params"]

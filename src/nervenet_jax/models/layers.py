@@ -9,7 +9,35 @@ import jax.numpy as jnp
 
 Params = dict
 Activation = Callable[[jax.Array], jax.Array]
-PRECISION = jax.lax.Precision.HIGHEST  # TF32 matmuls have broken PPO elsewhere
+# Named matmul precisions (``GNNSpec.matmul_precision``) and the dot algorithm each asks for.
+# float32 is the default: TF32 matmuls have broken PPO elsewhere. bf16x3 / bf16x6 split each
+# float32 operand into 3 / 6 bfloat16 products on tensor cores (about 16 / 24 mantissa bits).
+MATMUL_PRECISIONS = {
+    "float32": "highest",
+    "bf16x3": "BF16_BF16_F32_X3",
+    "bf16x6": "BF16_BF16_F32_X6",
+}
+PRECISION = MATMUL_PRECISIONS["float32"]
+# How a typed layer (one weight matrix per node or edge type) is computed; all give the same
+# values up to rounding, at different speeds (``experiments/profile_update.py`` compares them):
+# "gather" gathers each row's weights and runs one small matmul per row (a batched matmul over
+# rows); "select" runs one matmul against every type's weights and keeps each row's own type;
+# "stack" spreads each row's input into its type's block of a T-times-wider input and runs one
+# matmul against the stacked weights.
+TYPED_MATMULS = ("gather", "select", "stack")
+
+
+def dot_precision(name: str) -> str:
+    """The ``precision=`` argument for the named matmul precision (``ValueError`` if unknown).
+
+    On a CPU every name gives float32: XLA:CPU computes the bf16 splits in float32 where it
+    accepts them and rejects them for some shapes, so a checkpoint trained under bf16x3 on a
+    GPU evaluates on a CPU in float32.
+    """
+    if name not in MATMUL_PRECISIONS:
+        raise ValueError(f"unknown matmul precision {name!r}; choose one of "
+                         f"{list(MATMUL_PRECISIONS)}")
+    return MATMUL_PRECISIONS["float32" if jax.default_backend() == "cpu" else name]
 
 
 def dense_init(key: jax.Array, n_in: int, n_out: int, scale: float = 1.0,
@@ -27,14 +55,29 @@ def dense_init(key: jax.Array, n_in: int, n_out: int, scale: float = 1.0,
             "b": jnp.zeros((types, n_out))}
 
 
-def dense(p: Params, x: jax.Array) -> jax.Array:
-    return jnp.matmul(x, p["w"], precision=PRECISION) + p["b"]
+def dense(p: Params, x: jax.Array, precision: str = PRECISION) -> jax.Array:
+    return jnp.matmul(x, p["w"], precision=precision) + p["b"]
 
 
-def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array) -> jax.Array:
-    """Per-row weights: ``x[..., n, :] @ w[type_ids[n]]`` for typed weights ``w: (T, in, out)``."""
-    w, b = p["w"][type_ids], p["b"][type_ids]
-    return jnp.einsum("...ni,nio->...no", x, w, precision=PRECISION) + b
+def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array,
+                precision: str = PRECISION, impl: str = "gather") -> jax.Array:
+    """Per-row weights: ``x[..., n, :] @ w[type_ids[n]]`` for typed weights ``w: (T, in, out)``.
+
+    ``impl`` is one of ``TYPED_MATMULS``.
+    """
+    w, b = p["w"], p["b"][type_ids]
+    if impl == "gather":
+        return jnp.einsum("...ni,nio->...no", x, w[type_ids], precision=precision) + b
+    types, n_in, n_out = w.shape
+    onehot = jax.nn.one_hot(type_ids, types, dtype=x.dtype)  # (n, T)
+    if impl == "select":
+        y = jnp.matmul(x, jnp.moveaxis(w, 0, 1).reshape(n_in, types * n_out), precision=precision)
+        y = y.reshape(x.shape[:-1] + (types, n_out))
+        return jnp.sum(y * onehot[:, :, None], axis=-2) + b
+    if impl == "stack":
+        xs = (x[..., None, :] * onehot[:, :, None]).reshape(x.shape[:-1] + (types * n_in,))
+        return jnp.matmul(xs, w.reshape(types * n_in, n_out), precision=precision) + b
+    raise ValueError(f"unknown typed matmul {impl!r}; choose one of {list(TYPED_MATMULS)}")
 
 
 def mlp_init(key: jax.Array, sizes: list[int], out_scale: float = 1.0,
@@ -46,10 +89,12 @@ def mlp_init(key: jax.Array, sizes: list[int], out_scale: float = 1.0,
 
 
 def mlp(layers: list[Params], x: jax.Array, act: Activation = jnp.tanh,
-        type_ids: jax.Array | None = None) -> jax.Array:
-    """Hidden layers with ``act``, linear last layer."""
+        type_ids: jax.Array | None = None, precision: str = PRECISION,
+        impl: str = "gather") -> jax.Array:
+    """Hidden layers with ``act``, linear last layer (typed layers when ``type_ids`` is given)."""
     for i, p in enumerate(layers):
-        x = dense(p, x) if type_ids is None else typed_dense(p, x, type_ids)
+        x = dense(p, x, precision) if type_ids is None else \
+            typed_dense(p, x, type_ids, precision, impl)
         if i < len(layers) - 1:
             x = act(x)
     return x
@@ -61,10 +106,11 @@ def gru_init(key: jax.Array, n_in: int, hidden: int, types: int) -> Params:
             "h": dense_init(k2, hidden, 3 * hidden, 1.0, types)}
 
 
-def typed_gru(p: Params, x: jax.Array, h: jax.Array, type_ids: jax.Array) -> jax.Array:
+def typed_gru(p: Params, x: jax.Array, h: jax.Array, type_ids: jax.Array,
+              precision: str = PRECISION, impl: str = "gather") -> jax.Array:
     """A GRU cell with one set of weights per node type; input ``x``, state ``h``."""
-    gx = typed_dense(p["x"], x, type_ids)
-    gh = typed_dense(p["h"], h, type_ids)
+    gx = typed_dense(p["x"], x, type_ids, precision, impl)
+    gh = typed_dense(p["h"], h, type_ids, precision, impl)
     xr, xz, xn = jnp.split(gx, 3, axis=-1)
     hr, hz, hn = jnp.split(gh, 3, axis=-1)
     r = jax.nn.sigmoid(xr + hr)

@@ -17,9 +17,11 @@ import numpy as np
 
 from nervenet_jax.graph import EDGE_TYPES, NODE_TYPES, SUPER_KIND, PaddedGraph
 from nervenet_jax.models.layers import (
-    PRECISION,
+    MATMUL_PRECISIONS,
+    TYPED_MATMULS,
     Params,
     dense_init,
+    dot_precision,
     gru_init,
     mlp,
     mlp_init,
@@ -57,6 +59,8 @@ class GNNSpec(NamedTuple):
     output_hidden: tuple[int, ...] = (64, 64)
     value: str = "mlp"
     value_hidden: tuple[int, ...] = (64, 64)
+    matmul_precision: str = "float32"  # one of layers.MATMUL_PRECISIONS, for every model
+    typed_matmul: str = "gather"  # one of layers.TYPED_MATMULS
 
 
 def _check(value: str, allowed: tuple[str, ...], what: str) -> None:
@@ -71,6 +75,8 @@ def check_spec(spec: GNNSpec) -> None:
     _check(spec.message_passing, MESSAGE_PASSING, "message passing")
     _check(spec.output, OUTPUT_MODES, "output mode")
     _check(spec.value, VALUE_MODES, "value mode")
+    _check(spec.matmul_precision, tuple(MATMUL_PRECISIONS), "matmul precision")
+    _check(spec.typed_matmul, TYPED_MATMULS, "typed matmul")
     if spec.hidden <= spec.kind_embed:
         raise ValueError(f"hidden ({spec.hidden}) must exceed kind_embed ({spec.kind_embed})")
     if spec.prop_steps < 0:
@@ -95,9 +101,10 @@ def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
 
 def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.Array:
     """Node states ``(..., N, hidden)`` after ``prop_steps`` rounds of message passing."""
+    prec = dot_precision(spec.matmul_precision)
     node_mask = g.node_mask[:, None].astype(obs.dtype)
     x = obs[..., g.obs_index] * g.obs_mask
-    e = jnp.tanh(typed_dense(p["input"], x, g.node_type))
+    e = jnp.tanh(typed_dense(p["input"], x, g.node_type, prec, spec.typed_matmul))
     kind = jnp.broadcast_to(p["kind_embed"][g.node_kind], e.shape[:-1] + (spec.kind_embed,))
     h0 = jnp.concatenate([e, kind], axis=-1) * node_mask
     aggregate = _aggregator(g, spec)
@@ -105,9 +112,10 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.
     def propagate(h: jax.Array, _: None) -> tuple[jax.Array, None]:
         agg = aggregate(p["message"], h)
         if spec.update == "gru":
-            new = typed_gru(p["update"], agg, h, g.node_type)
+            new = typed_gru(p["update"], agg, h, g.node_type, prec, spec.typed_matmul)
         else:
-            new = jnp.tanh(typed_dense(p["update"], jnp.concatenate([agg, h], -1), g.node_type))
+            new = jnp.tanh(typed_dense(p["update"], jnp.concatenate([agg, h], -1), g.node_type,
+                                       prec, spec.typed_matmul))
         return new * node_mask, None
 
     h, _ = jax.lax.scan(propagate, h0, None, length=spec.prop_steps)
@@ -117,6 +125,7 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.
 def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], jax.Array]:
     """Message (tanh MLP per edge type) + aggregation over in-coming edges, as ``f(p, h)``."""
     n = g.num_nodes
+    prec = dot_precision(spec.matmul_precision)
     edge_mask = g.edge_mask.astype(jnp.float32)
     in_degree = jax.ops.segment_sum(edge_mask, g.receivers, num_segments=n)
     inv_degree = (1.0 / jnp.maximum(in_degree, 1.0))[:, None]
@@ -127,15 +136,16 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
 
         def dense_agg(p: Params, h: jax.Array) -> jax.Array:
             w, b = p["w"][present], p["b"][present]
-            msgs = jnp.tanh(jnp.einsum("...nh,thk->...tnk", h, w, precision=PRECISION)
+            msgs = jnp.tanh(jnp.einsum("...nh,thk->...tnk", h, w, precision=prec)
                             + b[:, None, :])
-            agg = jnp.einsum("trs,...tsk->...rk", adjacency, msgs, precision=PRECISION)
+            agg = jnp.einsum("trs,...tsk->...rk", adjacency, msgs, precision=prec)
             return agg * inv_degree if spec.aggregation == "mean" else agg
 
         return dense_agg
 
     def segment_agg(p: Params, h: jax.Array) -> jax.Array:
-        msgs = jnp.tanh(typed_dense(p, h[..., g.senders, :], g.edge_type))  # (..., E, H)
+        msgs = jnp.tanh(typed_dense(p, h[..., g.senders, :], g.edge_type, prec,
+                                    spec.typed_matmul))  # (..., E, H)
         msgs = jnp.moveaxis(msgs, -2, 0)  # segment ops reduce over the leading axis
         if spec.aggregation == "max":
             msgs = jnp.where(g.edge_mask.reshape((-1,) + (1,) * (msgs.ndim - 1)), msgs, -jnp.inf)
@@ -163,7 +173,7 @@ def make_network(model: str, graph: PaddedGraph, spec: GNNSpec = GNNSpec(),
     if graph.node_mask.ndim != 1:
         raise ValueError("make_network takes one (unbatched) PaddedGraph; use graph.index(i)")
     if model == "mlp":
-        return _mlp_network(graph, mlp_hidden)
+        return _mlp_network(graph, mlp_hidden, dot_precision(spec.matmul_precision))
     if model == "random":
         return _random_network(graph)
     check_spec(spec)
@@ -186,11 +196,12 @@ def _value_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
 
 def _value_apply(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array,
                  spec: GNNSpec) -> jax.Array:
+    prec = dot_precision(spec.matmul_precision)
     if spec.value == "mlp":
-        return mlp(p["mlp"], obs)[..., 0]
+        return mlp(p["mlp"], obs, precision=prec)[..., 0]
     if spec.value == "gnn":
         h = gnn_states(p["gnn"], g, obs, spec)
-    return mlp(p["head"], _masked_mean(h, g.node_mask))[..., 0]
+    return mlp(p["head"], _masked_mean(h, g.node_mask), precision=prec)[..., 0]
 
 
 def _nervenet(g: PaddedGraph, spec: GNNSpec) -> Network:
@@ -211,7 +222,8 @@ def _nervenet(g: PaddedGraph, spec: GNNSpec) -> Network:
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         h = gnn_states(p["gnn"], g, obs, spec)
         h_act = h[..., g.act_node, :]
-        out = mlp(p["output"], h_act, type_ids=g.act_kind if spec.output == "per_kind" else None)
+        out = mlp(p["output"], h_act, type_ids=g.act_kind if spec.output == "per_kind" else None,
+                  precision=dot_precision(spec.matmul_precision), impl=spec.typed_matmul)
         mean = jnp.sum(out * jax.nn.one_hot(g.act_slot, slots), axis=-1) * act_mask
         log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
         return mean, log_std, _value_apply(p["value"], g, obs, h, spec)
@@ -235,14 +247,15 @@ def _treenet(g: PaddedGraph, spec: GNNSpec) -> Network:
 
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         h = gnn_states(p["gnn"], g, obs, spec)
-        mean = mlp(p["output"], h[..., super_node, :]) * act_mask
+        mean = mlp(p["output"], h[..., super_node, :],
+                   precision=dot_precision(spec.matmul_precision)) * act_mask
         log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
         return mean, log_std, _value_apply(p["value"], g, obs, h, spec)
 
     return Network(init, apply, "treenet")
 
 
-def _mlp_network(g: PaddedGraph, hidden: tuple[int, ...]) -> Network:
+def _mlp_network(g: PaddedGraph, hidden: tuple[int, ...], precision: str) -> Network:
     n_obs, n_act = g.observation_size, g.num_actions
     act_mask = g.act_mask.astype(jnp.float32)
 
@@ -253,9 +266,9 @@ def _mlp_network(g: PaddedGraph, hidden: tuple[int, ...]) -> Network:
                 "value": mlp_init(k_v, [n_obs, *hidden, 1])}
 
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        mean = mlp(p["policy"], obs) * act_mask
+        mean = mlp(p["policy"], obs, precision=precision) * act_mask
         log_std = jnp.broadcast_to(p["log_std"] * act_mask, mean.shape)
-        return mean, log_std, mlp(p["value"], obs)[..., 0]
+        return mean, log_std, mlp(p["value"], obs, precision=precision)[..., 0]
 
     return Network(init, apply, "mlp")
 
