@@ -1,4 +1,4 @@
-"""The experiment scripts' host-side helpers (no device, no compile)."""
+"""The experiment scripts' host-side helpers (no device; one tiny compile)."""
 
 from __future__ import annotations
 
@@ -75,3 +75,15 @@ def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     assert zero_shot.evaluate_cell("NerveNet", "SnakeThree", "SnakeFour", tmp_path, 3, cache,
                                    lambda: None, evaluate_missing=False) is None
     assert len(calls) == 3
+
+
+def test_profile_update_times_a_tiny_update():
+    """``profile_update.profile`` compiles and runs the real forward pass and PPO update."""
+    from nervenet_jax.train import TrainConfig
+
+    profile_update = _script("profile_update")
+    cfg = TrainConfig(env="SnakeThree", model="nervenet", num_envs=4, unroll_length=4,
+                      num_minibatches=2, update_epochs=1, prop_steps=1, typed_matmul="select")
+    times = profile_update.profile(cfg, repeats=1)
+    assert set(times) == {"forward_s", "forward_compile_s", "update_s", "update_compile_s"}
+    assert all(v > 0 for v in times.values())
