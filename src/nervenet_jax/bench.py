@@ -164,7 +164,7 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
-                one_seed_wall: dict[tuple[str, str], float] = {}
+                one_seed_wall: dict[tuple[str, str, str], float] = {}
                 variants = [(m, mp, prec) for m in models
                             for mp in (plan.message_passing if m != "mlp" else ("segment",))
                             for prec in plan.matmul_precision]
