@@ -258,25 +258,48 @@ def test_heat_map_of_a_table(tmp_path):
     assert out.stat().st_size > 1000
 
 
-def test_cli_transfer_finetunes_against_scratch(root, tmp_path, capsys):
+def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     ck = root / "checkpoints" / "nervenet" / "SnakeThree"
     argv = ["transfer", "--from", str(ck), "--to", "SnakeFour", "--episodes", "2",
             "--max-steps", "5", "--out", str(tmp_path), "--finetune-steps", "256",
             "--finetune-num-envs", "8", "--finetune-unroll-length", "16",
             "--finetune-num-minibatches", "2", "--finetune-update-epochs", "1",
-            "--finetune-max-episode-steps", "20", "--scratch"]
+            "--finetune-max-episode-steps", "20", "--seeds", "0,2", "--scratch"]
     assert main(argv) == 0
     table = json.loads((tmp_path / "transfer.json").read_text())
-    ft = next(r for r in table["rows"] if r["scheme"] == "nervenet")["finetune"]
+    assert table["seeds"] == [0, 2]
+    row = next(r for r in table["rows"] if r["scheme"] == "nervenet")
+    shots = [r["reward_mean"] for r in row["per_seed"]]
+    assert [r["seed"] for r in row["per_seed"]] == [0, 2]
+    assert row["reward_mean"] == pytest.approx(np.mean(shots))
+    ft = row["finetune"]
     assert [x for x, _ in ft["curve"]] == [128, 256] == [x for x, _ in ft["scratch_curve"]]
-    assert ft["curve"] != ft["scratch_curve"]  # pre-trained weights, not a fresh start
+    assert ft["seeds"] == [0, 2] and len(ft["curves"]) == 2 == len(ft["scratch_curves"])
+    assert ft["curves"][0] != ft["curves"][1]  # two pre-trained seeds, two runs
+    for i, (_, y) in enumerate(ft["curve"]):  # the curve is the mean of the seeds' curves
+        ys = [c[i][1] for c in ft["curves"] if c[i][1] is not None]
+        assert (y is None) == (not ys) and (y is None or y == pytest.approx(np.mean(ys)))
+    assert ft["curves"] != ft["scratch_curves"]  # pre-trained weights, not a fresh start
     assert main(["plot", str(tmp_path), "--out", str(tmp_path / "ft.png")]) == 0
     assert (tmp_path / "ft.png").stat().st_size > 1000
-    tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet")
-    assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8
+    for seed in (0, 2):
+        tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet" / f"seed{seed}")
+        assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8
+        assert tuned.meta["seed"] == seed and tuned.meta["source"] == "SnakeThree"
     with pytest.raises(SystemExit) as err:  # the network's shape is not a fine-tuning flag
         main(argv[:-1] + ["--finetune-hidden", "32"])
     assert err.value.code == 2
+    assert main(argv[:-3] + ["--seeds", "7"]) == 2
+    assert "no checkpoint for seed(s) [7]" in capsys.readouterr().err
+
+
+def test_transfer_sources_default_to_the_best_checkpoint(root):
+    from nervenet_jax import transfer
+
+    ck = root / "checkpoints" / "nervenet" / "SnakeThree"
+    ckpts, labels = transfer.load_sources(str(ck))
+    assert len(ckpts) == 1 and labels == [int(ckpts[0].meta["seed"])]
+    assert len(transfer.load_sources(str(ck), "all")[0]) == 3
 
 
 def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):

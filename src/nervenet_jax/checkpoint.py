@@ -12,6 +12,7 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -115,6 +116,30 @@ def load(path: str | os.PathLike) -> Checkpoint:
     stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
                             for k in RunningStats._fields})
     return Checkpoint(config, params, stats, meta)
+
+
+def seed_files(path: str | os.PathLike) -> dict[int, Path]:
+    """Seed -> checkpoint file of every ``seed<k>/`` of a run directory (empty if none)."""
+    return {int(f.parent.name[4:]): f for f in Path(path).glob(f"seed*/{FILENAME}")
+            if f.parent.name[4:].isdigit()}
+
+
+def load_seeds(path: str | os.PathLike, seeds: Sequence[int] | None = None
+               ) -> dict[int, Checkpoint]:
+    """The per-seed checkpoints of a run directory (``seeds=None``: every ``seed<k>/``).
+
+    Raises ``ValueError`` naming what is missing.
+    """
+    found = seed_files(path)
+    if not found:
+        raise ValueError(f"{path} holds no seed<k>/{FILENAME}: give a run directory written by "
+                         "'nervenet-jax train'")
+    wanted = sorted(found) if seeds is None else list(seeds)
+    missing = [s for s in wanted if s not in found]
+    if missing:
+        raise ValueError(f"{path} has no checkpoint for seed(s) {missing}; it has seeds "
+                         f"{sorted(found)}")
+    return {s: load(found[s]) for s in wanted}
 
 
 def _fill(template: Any, prefix: str, arrays: dict[str, np.ndarray], file: Path) -> Any:

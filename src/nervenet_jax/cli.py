@@ -277,6 +277,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seeds_arg(text: str | None) -> str | list[int] | None:
+    """``--seeds``: None, 'all', or a list of seed numbers."""
+    if text is None or text == "all":
+        return text
+    try:
+        return [int(x) for x in text.split(",") if x]
+    except ValueError:
+        raise UsageError(f"--seeds takes 'all' or comma-separated integers, got {text!r}"
+                         ) from None
+
+
 def cmd_transfer(args: argparse.Namespace) -> int:
     from nervenet_jax import transfer
 
@@ -286,7 +297,8 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     table = transfer.run(args.source, targets, models=args.models, episodes=args.episodes,
                          finetune_steps=args.finetune_steps, out=args.out, seed=args.seed,
                          profile=args.profile, max_steps=args.max_steps, backend=args.backend,
-                         finetune_overrides=overrides, scratch=args.scratch)
+                         finetune_overrides=overrides, scratch=args.scratch,
+                         seeds=_seeds_arg(args.seeds))
     print(json.dumps(table, indent=1))
     return 0
 
@@ -336,6 +348,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--profile", choices=["faithful", "fast"], default="faithful")
     tr.add_argument("--max-steps", type=_number, default=1000)
     tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seeds", default=None, help="pre-trained seeds of the run directory to "
+                    "transfer: 'all' or comma-separated seed numbers (default: its best "
+                    "checkpoint); zero-shot numbers are averaged over them and they are "
+                    "fine-tuned together (vmapped)")
     add_backend_flag(tr)
     tr.add_argument("--out", help="directory for the table (transfer.json) and fine-tune runs")
     ft = tr.add_argument_group("fine-tuning (default: the checkpoint's own training settings)")

@@ -153,19 +153,29 @@ def plot_table(values: np.ndarray, rows: list[str], cols: list[str], out: str | 
     return _save(plt, fig, out)
 
 
-def finetune_series(table: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Fine-tuning curves of a ``transfer.json`` table: label -> (env steps, episode return)."""
+def finetune_series(table: dict) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    """Fine-tuning curves of a ``transfer.json`` table: label -> (env steps, episode return,
+    per-seed returns (seeds x steps, NaN where a seed has none yet) or None for one seed)."""
     series = {}
     for row in table["rows"]:
         ft = row.get("finetune")
         if not ft:
             continue
         for key, kind in (("curve", "pre-trained"), ("scratch_curve", "from scratch")):
-            points = [(x, y) for x, y in ft.get(key, []) if y is not None]
-            if points:
-                xs, ys = zip(*points, strict=True)
-                label = f"{table['source']} -> {row['target']} {row['scheme']}, {kind}"
-                series[label] = (np.array(xs), np.array(ys))
+            keep = [i for i, (_, y) in enumerate(ft.get(key, [])) if y is not None]
+            if not keep:
+                continue
+            xs = np.array([ft[key][i][0] for i in keep], float)
+            ys = np.array([ft[key][i][1] for i in keep], float)
+            per_seed = ft.get(key + "s") or []
+            band = None
+            if len(per_seed) > 1:
+                band = np.array([[np.nan if c[i][1] is None else c[i][1] for i in keep]
+                                 for c in per_seed], float)
+            n = len(per_seed) if len(per_seed) > 1 else 1
+            label = (f"{table['source']} -> {row['target']} {row['scheme']}, {kind}"
+                     + (f" ({n} seeds)" if n > 1 else ""))
+            series[label] = (xs, ys, band)
     return series
 
 
@@ -177,11 +187,15 @@ def plot_finetune(tables: list[str | Path], out: str | Path) -> Path:
     for path in tables:
         path = Path(path)
         table = json.loads((path / "transfer.json" if path.is_dir() else path).read_text())
-        for label, (x, y) in finetune_series(table).items():
+        for label, (x, y, band) in finetune_series(table).items():
             # one colour per model and pair; the from-scratch baseline dashed in the same colour
             pair = label.rsplit(", ", 1)[0]
             colour = colours.setdefault(pair, f"C{len(colours) % 10}")
             ax.plot(x, y, ls="--" if "scratch" in label else "-", color=colour, label=label)
+            if band is not None:  # the spread of the seeds around their mean
+                with np.errstate(all="ignore"):
+                    ax.fill_between(x, np.nanmin(band, 0), np.nanmax(band, 0), color=colour,
+                                    alpha=0.15, lw=0)
             n += 1
     if not n:
         raise ValueError("no fine-tuning curves in these tables: run 'nervenet-jax transfer' "

@@ -95,18 +95,10 @@ def load_resume(path: str | Path, seeds: Sequence[int] | None = None
     ``seeds=None`` takes every ``seed<k>/`` of the run. Raises ``ValueError`` naming what is
     missing.
     """
-    path = Path(path)
-    found = {int(p.parent.name[4:]): p for p in path.glob(f"seed*/{checkpoint.FILENAME}")
-             if p.parent.name[4:].isdigit()}
-    if not found:
+    if not checkpoint.seed_files(path):
         raise ValueError(f"{path} holds no seed<k>/{checkpoint.FILENAME}: resume takes a run "
                          "directory written by 'nervenet-jax train'")
-    wanted = sorted(found) if seeds is None else list(seeds)
-    missing = [s for s in wanted if s not in found]
-    if missing:
-        raise ValueError(f"{path} has no checkpoint for seed(s) {missing}; it has seeds "
-                         f"{sorted(found)}")
-    return {s: checkpoint.load(found[s]) for s in wanted}
+    return checkpoint.load_seeds(path, seeds)
 
 
 def _check_resumable(config: TrainConfig, setup: Any, resume: dict) -> None:

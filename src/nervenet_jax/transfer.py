@@ -10,10 +10,12 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from nervenet_jax import checkpoint, evaluate
 from nervenet_jax.ppo import init_stats
-from nervenet_jax.train import make_setup, make_train
+from nervenet_jax.train import Hyper, make_setup, make_train
 
 
 def zero_shot(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, episodes: int,
@@ -30,38 +32,71 @@ FINETUNE_FIELDS = ("num_envs", "unroll_length", "num_minibatches", "update_epoch
                    "checkpoint_every")
 
 
-def finetune(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, steps: int,
-             seed: int, out: Path | None, overrides: dict[str, Any] | None = None,
-             scratch: bool = False) -> dict[str, Any]:
-    """Continue PPO on ``target`` from the transferred weights; returns its learning curve.
+def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], target: str,
+             scheme: str | None, steps: int, seed: int, out: Path | None,
+             overrides: dict[str, Any] | None = None, scratch: bool = False,
+             labels: Sequence[int] | None = None) -> dict[str, Any]:
+    """Continue PPO on ``target`` from the transferred weights; returns the learning curves.
 
-    ``overrides`` changes training fields of the checkpoint's config (``FINETUNE_FIELDS``);
-    ``scratch`` also trains the same program from a fresh initialisation (``scratch_curve``),
-    the baseline of the paper's fine-tuning figures.
+    ``ckpts`` is one checkpoint or several (the pre-trained seeds of one run, ``labels`` their
+    seed numbers), fine-tuned together in one vmapped program: ``curve`` is the mean return over
+    them per iteration, ``curves`` each one's. ``overrides`` changes training fields of the
+    checkpoint's config (``FINETUNE_FIELDS``); ``scratch`` also trains the same program from
+    fresh initialisations (``scratch_curve`` / ``scratch_curves``), the baseline of the paper's
+    fine-tuning figures. ``out`` receives the fine-tuned checkpoint and its metrics (one
+    ``seed<k>/`` folder each for several checkpoints).
     """
+    ckpts = [ckpts] if isinstance(ckpts, checkpoint.Checkpoint) else list(ckpts)
+    labels = list(labels) if labels is not None else list(range(len(ckpts)))
+    if not ckpts or len(labels) != len(ckpts):
+        raise ValueError(f"give one label per checkpoint: {len(ckpts)} checkpoints, labels "
+                         f"{labels}")
     bad = sorted(set(overrides or {}) - set(FINETUNE_FIELDS))
     if bad:
         raise ValueError(f"fine-tuning cannot change {bad} (the network comes from the "
                          f"checkpoint); allowed: {list(FINETUNE_FIELDS)}")
-    cfg = dataclasses.replace(ckpt.config, env=target, total_steps=steps, **(overrides or {}))
-    policy = evaluate.policy_for(ckpt, target, scheme, cfg.profile, cfg.max_episode_steps)
+    net_cfgs = {json.dumps(dataclasses.replace(c.config, total_steps=0, env="").to_dict(),
+                           sort_keys=True) for c in ckpts}
+    if len(net_cfgs) > 1:
+        raise ValueError("the checkpoints were trained with different configs; fine-tune "
+                         "seeds of one run together, or each checkpoint on its own")
+    cfg = dataclasses.replace(ckpts[0].config, env=target, total_steps=steps,
+                              **(overrides or {}))
+    policies = [evaluate.policy_for(c, target, scheme, cfg.profile, cfg.max_episode_steps)
+                for c in ckpts]
     setup = make_setup(cfg)
-    rows: list[dict] = []
-    train = jax.jit(make_train(cfg, lambda run, it, m: rows.append(dict(m, iteration=it)),
-                               setup))
-    key = jax.random.PRNGKey(seed)
-    state, _ = train(key, None, (policy.params, policy.obs_stats))
-    result = {"curve": _curve(rows)}
+    n = len(ckpts)
+    rows: dict[int, list[dict]] = {k: [] for k in range(n)}
+    train = jax.jit(jax.vmap(make_train(
+        cfg, lambda run, it, m: rows[run].append(dict(m, iteration=it)), setup)))
+    base = jax.random.PRNGKey(seed)
+    keys = jnp.stack([base if n == 1 else jax.random.fold_in(base, k) for k in range(n)])
+    hyper = Hyper(*(jnp.full((n,), x) for x in Hyper.from_config(cfg)[:-1]),
+                  run=jnp.arange(n, dtype=jnp.int32))
+    stack = lambda *xs: jnp.stack(xs)  # noqa: E731
+    init = (jax.tree_util.tree_map(stack, *[p.params for p in policies]),
+            jax.tree_util.tree_map(stack, *[p.obs_stats for p in policies]))
+    state, _ = train(keys, hyper, init)
+    result = _curves(rows, labels, "")
     if out is not None:
-        checkpoint.save(out, cfg, state.params, state.obs_stats, graph=setup.graph.to_dict(),
-                        source=ckpt.config.env)
-        (out / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        graph = setup.graph.to_dict()
+        for k, label in enumerate(labels):
+            folder = out if n == 1 else out / f"seed{label}"
+            params = jax.tree_util.tree_map(lambda x, k=k: x[k], state.params)
+            stats = jax.tree_util.tree_map(lambda x, k=k: x[k], state.obs_stats)
+            checkpoint.save(folder, cfg, params, stats, graph=graph, source=ckpts[k].config.env,
+                            seed=label, final_return=result["curves"][k][-1][1])
+            (folder / "metrics.jsonl").write_text(
+                "".join(json.dumps(r) + "\n" for r in rows[k]))
     if scratch:  # same shapes, so the compiled program is reused
-        rows.clear()
-        fresh = (setup.network.init(jax.random.fold_in(key, 1)),
-                 init_stats(setup.padded.observation_size))
-        jax.block_until_ready(train(key, None, fresh)[0].params)
-        result["scratch_curve"] = _curve(rows)
+        for r in rows.values():
+            r.clear()
+        fresh = [(setup.network.init(jax.random.fold_in(keys[k], 1)),
+                  init_stats(setup.padded.observation_size)) for k in range(n)]
+        fresh_init = (jax.tree_util.tree_map(stack, *[f[0] for f in fresh]),
+                      jax.tree_util.tree_map(stack, *[f[1] for f in fresh]))
+        jax.block_until_ready(train(keys, hyper, fresh_init)[0].params)
+        result.update(_curves(rows, labels, "scratch_"))
     return result
 
 
@@ -70,30 +105,71 @@ def _curve(rows: list[dict]) -> list[tuple[float, float | None]]:
             for r in rows]
 
 
+def _curves(rows: dict[int, list[dict]], labels: list[int], prefix: str) -> dict[str, Any]:
+    """``curve`` (mean over runs of each iteration's return, ignoring runs with none yet),
+    ``curves`` (one per run) and ``seeds`` (the runs' labels), keys prefixed by ``prefix``."""
+    per_run = [_curve(rows[k]) for k in range(len(labels))]
+    mean = []
+    for points in zip(*per_run, strict=True):
+        ys = [y for _, y in points if y is not None]
+        mean.append((points[0][0], float(np.mean(ys)) if ys else None))
+    return {f"{prefix}curve": mean, f"{prefix}curves": per_run, f"{prefix}seeds": labels}
+
+
+def _mean_row(results: list[dict[str, Any]], labels: list[int]) -> dict[str, Any]:
+    """One table row from per-seed evaluations: numeric fields averaged, the rest from the
+    first, each seed's own under ``per_seed``."""
+    if len(results) == 1:
+        return dict(results[0])
+    row = {k: (float(np.mean([r[k] for r in results]))
+               if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
+           for k, v in results[0].items()}
+    row["reward_seed_std"] = float(np.std([r["reward_mean"] for r in results]))
+    row["per_seed"] = [dict(r, seed=s) for r, s in zip(results, labels, strict=True)]
+    return row
+
+
+def load_sources(source: str, seeds: str | Sequence[int] | None = None
+                 ) -> tuple[list[checkpoint.Checkpoint], list[int]]:
+    """The checkpoints to transfer and their seed labels: the best one of ``source``
+    (``seeds=None``), or its ``seed<k>/`` checkpoints (``'all'`` or a list of seeds)."""
+    if seeds is None:
+        ck = checkpoint.load(source)
+        return [ck], [int(ck.meta.get("seed") or 0)]
+    picked = checkpoint.load_seeds(source, None if seeds == "all" else list(seeds))
+    return list(picked.values()), list(picked)
+
+
 def run(source: str, targets: Sequence[str], models: str | None = None, episodes: int = 100,
         finetune_steps: int = 0, out: str | None = None, seed: int = 0,
         profile: str = "faithful", max_steps: int = 1000, backend: str = "auto",
         finetune_overrides: dict[str, Any] | None = None,
-        scratch: bool = False) -> dict[str, Any]:
-    """Zero-shot rows (and fine-tuning curves) from checkpoint ``source`` to each target."""
-    ckpt = checkpoint.load(source)
-    model = ckpt.config.model
+        scratch: bool = False, seeds: str | Sequence[int] | None = None) -> dict[str, Any]:
+    """Zero-shot rows (and fine-tuning curves) from checkpoint ``source`` to each target.
+
+    ``seeds`` (``'all'`` or a list) takes those pre-trained seeds of the run directory
+    ``source`` instead of its best checkpoint: zero-shot numbers are then means over them (each
+    seed's under ``per_seed``), and they are fine-tuned together, vmapped.
+    """
+    ckpts, labels = load_sources(source, seeds)
+    model = ckpts[0].config.model
     schemes: list[str | None]
     if model == "mlp":
         schemes = [s for s in (models or "mlpaa,mlpp").split(",") if s]
     else:
         schemes = [None]
-    table: dict[str, Any] = {"source": ckpt.config.env, "model": model, "profile": profile,
-                             "episodes": episodes, "rows": []}
+    table: dict[str, Any] = {"source": ckpts[0].config.env, "model": model,
+                             "profile": profile, "episodes": episodes, "seeds": labels,
+                             "rows": []}
     for target in targets:
         for scheme in schemes:
-            row = {"target": target, "scheme": scheme or model,
-                   **zero_shot(ckpt, target, scheme, episodes, seed, profile, max_steps,
-                               backend)}
+            shots = [zero_shot(c, target, scheme, episodes, seed, profile, max_steps, backend)
+                     for c in ckpts]
+            row = {"target": target, "scheme": scheme or model, **_mean_row(shots, labels)}
             if finetune_steps > 0:
                 sub = Path(out) / f"finetune-{target}-{scheme or model}" if out else None
-                row["finetune"] = finetune(ckpt, target, scheme, finetune_steps, seed, sub,
-                                           finetune_overrides, scratch)
+                row["finetune"] = finetune(ckpts, target, scheme, finetune_steps, seed, sub,
+                                           finetune_overrides, scratch, labels)
             table["rows"].append(row)
         rand = evaluate.evaluate(evaluate.random_policy(target, profile, max_steps), episodes,
                                  seed=seed, backend=backend)
