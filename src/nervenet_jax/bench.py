@@ -139,8 +139,7 @@ def training(config: TrainConfig, seeds: int) -> dict[str, float]:
     setup = make_setup(config)
     train = make_train(config, None, setup)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(seeds)])
-    base = Hyper.from_config(config)
-    hyper = Hyper(*(jnp.full((seeds,), x) for x in base[:-1]), run=jnp.arange(seeds))
+    hyper = Hyper.per_run(config, seeds)
     t0 = time.perf_counter()
     fn = jax.jit(jax.vmap(train)).lower(keys, hyper).compile()
     compile_s = time.perf_counter() - t0

@@ -279,13 +279,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def _seeds_arg(text: str | None) -> str | list[int] | None:
     """``--seeds``: None, 'all', or a list of seed numbers."""
-    if text is None or text == "all":
-        return text
-    try:
-        return [int(x) for x in text.split(",") if x]
-    except ValueError:
-        raise UsageError(f"--seeds takes 'all' or comma-separated integers, got {text!r}"
-                         ) from None
+    return text if text in (None, "all") else _seeds(text)
 
 
 def cmd_transfer(args: argparse.Namespace) -> int:

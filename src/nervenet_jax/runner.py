@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from nervenet_jax import checkpoint
-from nervenet_jax.train import Hyper, TrainConfig, make_setup, make_train
+from nervenet_jax.train import Hyper, TrainConfig, make_setup, make_train, stack_inits
 
 
 class MetricsWriter:
@@ -170,14 +170,9 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     # A resumed seed gets a fresh key stream (its start key folded with the steps already done).
     keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), offsets[s]) if resume
                       else jax.random.PRNGKey(s) for s in seeds])
-    base = Hyper.from_config(config)
-    hyper = Hyper(*(jnp.full((len(seeds),), x) for x in base[:-1]),
-                  run=jnp.arange(len(seeds), dtype=jnp.int32))
-    args: tuple = (keys, hyper)
+    args: tuple = (keys, Hyper.per_run(config, len(seeds)))
     if resume is not None:
-        stack = lambda *xs: jnp.stack(xs)  # noqa: E731
-        args += ((jax.tree_util.tree_map(stack, *[resume[s].params for s in seeds]),
-                  jax.tree_util.tree_map(stack, *[resume[s].obs_stats for s in seeds])),)
+        args += (stack_inits([(resume[s].params, resume[s].obs_stats) for s in seeds]),)
     t0 = time.perf_counter()
     compiled = jax.jit(jax.vmap(train)).lower(*args).compile()
     compile_s = time.perf_counter() - t0

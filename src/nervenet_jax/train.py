@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -169,6 +169,22 @@ class Hyper(NamedTuple):
     def from_config(cls, config: TrainConfig, run: int = 0) -> Hyper:
         return cls(jnp.float32(config.learning_rate), jnp.float32(config.entropy_coef),
                    jnp.float32(config.clip_eps), jnp.float32(config.kl_target), jnp.int32(run))
+
+    @classmethod
+    def per_run(cls, config: TrainConfig, runs: int) -> Hyper:
+        """The config's values for ``runs`` vmapped runs, labelled 0 .. runs - 1."""
+        base = cls.from_config(config)
+        return cls(*(jnp.full((runs,), x) for x in base[:-1]),
+                   run=jnp.arange(runs, dtype=jnp.int32))
+
+
+def stack_inits(inits: Sequence[tuple[Any, RunningStats]]) -> tuple[Any, RunningStats]:
+    """``(params, obs_stats)`` starting points of several runs as one batch for ``vmap(train)``."""
+    def stack(*xs):
+        return jnp.stack(xs)
+
+    return (jax.tree_util.tree_map(stack, *[p for p, _ in inits]),
+            jax.tree_util.tree_map(stack, *[s for _, s in inits]))
 
 
 class TrainState(NamedTuple):

@@ -15,7 +15,7 @@ import numpy as np
 
 from nervenet_jax import checkpoint, evaluate
 from nervenet_jax.ppo import init_stats
-from nervenet_jax.train import Hyper, make_setup, make_train
+from nervenet_jax.train import Hyper, make_setup, make_train, stack_inits
 
 
 def zero_shot(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, episodes: int,
@@ -71,12 +71,8 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
         cfg, lambda run, it, m: rows[run].append(dict(m, iteration=it)), setup)))
     base = jax.random.PRNGKey(seed)
     keys = jnp.stack([base if n == 1 else jax.random.fold_in(base, k) for k in range(n)])
-    hyper = Hyper(*(jnp.full((n,), x) for x in Hyper.from_config(cfg)[:-1]),
-                  run=jnp.arange(n, dtype=jnp.int32))
-    stack = lambda *xs: jnp.stack(xs)  # noqa: E731
-    init = (jax.tree_util.tree_map(stack, *[p.params for p in policies]),
-            jax.tree_util.tree_map(stack, *[p.obs_stats for p in policies]))
-    state, _ = train(keys, hyper, init)
+    hyper = Hyper.per_run(cfg, n)
+    state, _ = train(keys, hyper, stack_inits([(p.params, p.obs_stats) for p in policies]))
     result = _curves(rows, labels, "")
     if out is not None:
         graph = setup.graph.to_dict()
@@ -91,11 +87,9 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     if scratch:  # same shapes, so the compiled program is reused
         for r in rows.values():
             r.clear()
-        fresh = [(setup.network.init(jax.random.fold_in(keys[k], 1)),
-                  init_stats(setup.padded.observation_size)) for k in range(n)]
-        fresh_init = (jax.tree_util.tree_map(stack, *[f[0] for f in fresh]),
-                      jax.tree_util.tree_map(stack, *[f[1] for f in fresh]))
-        jax.block_until_ready(train(keys, hyper, fresh_init)[0].params)
+        fresh = stack_inits([(setup.network.init(jax.random.fold_in(keys[k], 1)),
+                              init_stats(setup.padded.observation_size)) for k in range(n)])
+        jax.block_until_ready(train(keys, hyper, fresh)[0].params)
         result.update(_curves(rows, labels, "scratch_"))
     return result
 
