@@ -114,7 +114,7 @@ def test_normaliser_of_new_nodes_pools_their_kind():
     models.GNNSpec(prop_steps=2, message_passing="dense", value="gnn"),
 ])
 def test_typed_matmuls_agree(spec):
-    """gather, select and stack compute the same network (every typed layer, segment and dense)."""
+    """Every typed-matmul implementation computes the same network (segment and dense)."""
     net = models.make_network("nervenet", graph.pad(SIX), spec)
     params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
     ref = net.apply(params, OBS)

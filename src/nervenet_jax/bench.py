@@ -73,11 +73,11 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
                    help="comma-separated GNN message passing: segment (segment-sum over edges), "
                    "dense (padded adjacency matmuls)")
     p.add_argument("--matmul-precision", default="float32",
-                   help="comma-separated network matmul precisions: float32, bf16x3, bf16x6 "
+                   help="comma-separated network matmul precisions: float32, bf16x3, bf16x6, bf16 "
                    "(TrainConfig.matmul_precision)")
     p.add_argument("--typed-matmul", default="gather",
                    help="how typed (per node / edge type) layers are computed: gather, select, "
-                   "stack (TrainConfig.typed_matmul)")
+                   "stack, group (TrainConfig.typed_matmul)")
     p.add_argument("--reset-pool", type=int, default=0,
                    help="restart finished episodes from a pool of this many initial states "
                    "(TrainConfig.reset_pool; 0: fresh resets)")

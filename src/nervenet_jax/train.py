@@ -64,9 +64,9 @@ class TrainConfig:
     output: str = "shared"
     value: str = "mlp"
     mlp_hidden: tuple[int, ...] = (64, 64)
-    # every network matmul: float32 (default), or bf16x3 / bf16x6 (tensor-core splits of float32)
+    # every network matmul: float32 (default), bf16x3 / bf16x6 (tensor-core splits of float32), bf16
     matmul_precision: str = "float32"
-    # how per-type layers are computed (same values, different speed): gather, select, stack
+    # how per-type layers are computed (same values, different speed): gather, select, stack, group
     typed_matmul: str = "gather"
     # physics
     profile: str = "faithful"

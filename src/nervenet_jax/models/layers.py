@@ -6,14 +6,18 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 Params = dict
 Activation = Callable[[jax.Array], jax.Array]
 # Named matmul precisions (``GNNSpec.matmul_precision``) and the dot algorithm each asks for.
 # float32 is the default: TF32 matmuls have broken PPO elsewhere. bf16x3 / bf16x6 split each
-# float32 operand into 3 / 6 bfloat16 products on tensor cores (about 16 / 24 mantissa bits).
+# float32 operand into 3 / 6 bfloat16 products on tensor cores (about 16 / 24 mantissa bits);
+# bf16 rounds each operand to one bfloat16 (8 bits, float32 accumulation), a speed probe whose
+# effect on PPO has not been measured.
 MATMUL_PRECISIONS = {
     "float32": "highest",
+    "bf16": "BF16_BF16_F32",
     "bf16x3": "BF16_BF16_F32_X3",
     "bf16x6": "BF16_BF16_F32_X6",
 }
@@ -23,8 +27,9 @@ PRECISION = MATMUL_PRECISIONS["float32"]
 # "gather" gathers each row's weights and runs one small matmul per row (a batched matmul over
 # rows); "select" runs one matmul against every type's weights and keeps each row's own type;
 # "stack" spreads each row's input into its type's block of a T-times-wider input and runs one
-# matmul against the stacked weights.
-TYPED_MATMULS = ("gather", "select", "stack")
+# matmul against the stacked weights; "group" runs one plain matmul per type over the rows of
+# that type (the type ids are the graph's constants) and puts the rows back in order.
+TYPED_MATMULS = ("gather", "select", "stack", "group")
 
 
 def dot_precision(name: str) -> str:
@@ -77,7 +82,24 @@ def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array,
     if impl == "stack":
         xs = (x[..., None, :] * onehot[:, :, None]).reshape(x.shape[:-1] + (types * n_in,))
         return jnp.matmul(xs, w.reshape(types * n_in, n_out), precision=precision) + b
+    if impl == "group":
+        return _grouped_matmul(x, w, type_ids, precision) + b
     raise ValueError(f"unknown typed matmul {impl!r}; choose one of {list(TYPED_MATMULS)}")
+
+
+def _grouped_matmul(x: jax.Array, w: jax.Array, type_ids: jax.Array,
+                    precision: str) -> jax.Array:
+    """``x[..., n, :] @ w[type_ids[n]]`` as one matmul per type over that type's rows."""
+    try:
+        ids = np.asarray(type_ids)
+    except jax.errors.TracerArrayConversionError as err:
+        raise ValueError("typed_matmul='group' needs the type ids as constants (a graph closed "
+                         "over by the network); use 'gather' for traced type ids") from err
+    types = np.unique(ids)
+    order = np.concatenate([np.flatnonzero(ids == t) for t in types])
+    parts = [jnp.matmul(x[..., np.flatnonzero(ids == t), :], w[t], precision=precision)
+             for t in types]
+    return jnp.concatenate(parts, axis=-2)[..., np.argsort(order), :]
 
 
 def mlp_init(key: jax.Array, sizes: list[int], out_scale: float = 1.0,
