@@ -56,3 +56,43 @@ def test_gnn_variants_get_their_own_file_names(tmp_path):
     assert bench._write(rec, tmp_path).name == \
         "nvidia-h100-80gb-hbm3_CentipedeSix_nervenet_bf16x3_select_pool4096_fast_n4096_s1.json"
     assert "bf16x3_select_pool4096" in bench.render([rec])
+
+
+def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_path):
+    """``bench --render``: the table replaces its previous version; other JSON is skipped."""
+    from nervenet_jax import cli
+
+    recs, out = records
+    folder = tmp_path / "results"
+    folder.mkdir()
+    for p in out.glob("*.json"):
+        (folder / p.name).write_text(p.read_text())
+    (folder / "zero_shot_table.json").write_text(json.dumps({"rows": []}))  # not a record
+    raw = {"device": "NVIDIA H100 80GB HBM3", "env": "SnakeThree", "profile": "fast",
+           "num_envs": 4096, "raw_env_steps_per_s": 2.0e5, "batch_mode": "vmap"}
+    (folder / "env_raw.json").write_text(json.dumps(raw))
+    assert len(bench.bench_records(folder)) == 3
+
+    series = bench.throughput_series(bench.bench_records(folder))
+    train = [k for k in series if "mlp x1 seeds" in k]
+    assert len(train) == 1 and series[train[0]] == ([2], [recs[0]["train_env_steps_per_s"]])
+    raw_lines = [k for k in series if "raw stepping" in k]
+    assert sorted(series[k][0][0] for k in raw_lines) == [2, 4096]  # 8-seed raw not repeated
+
+    doc = tmp_path / "bench.md"
+    doc.write_text("# Benchmarks\n\nhand-written notes\n")
+    plot = tmp_path / "pics" / "throughput.png"
+    args = ["bench", "--render", str(folder), "--doc", str(doc), "--plot", str(plot)]
+    assert cli.main(args) == 0
+    first = doc.read_text()
+    assert plot.stat().st_size > 0 and "](pics/throughput.png)" in first
+    assert first.startswith("# Benchmarks\n\nhand-written notes\n")
+    assert first.count(bench.RENDER_START) == 1 and "3 records." in first
+    (folder / "env_raw.json").unlink()
+    assert cli.main(args) == 0
+    second = doc.read_text()
+    assert second.count(bench.RENDER_START) == 1 and "2 records." in second
+    assert "hand-written notes" in second and "3 records." not in second
+
+    assert cli.main(["bench", "--render", str(tmp_path / "pics"), "--doc", str(doc)]) == 2
+    assert doc.read_text() == second

@@ -271,9 +271,20 @@ def cmd_assets(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from nervenet_jax import bench
 
+    if args.render:
+        return _render_bench(args)
     records = bench.run(bench.BenchPlan.from_args(args), out_dir=args.out)
     for r in records:
         print(json.dumps(r))
+    return 0
+
+
+def _render_bench(args: argparse.Namespace) -> int:
+    """``bench --render RECORDS``: the records' table into ``--doc``, their plot to ``--plot``."""
+    from nervenet_jax import bench
+
+    n = bench.render_folder(args.render, args.doc, args.plot or None)
+    print(f"rendered {n} records into {args.doc}" + (f" and {args.plot}" if args.plot else ""))
     return 0
 
 

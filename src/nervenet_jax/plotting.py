@@ -205,3 +205,26 @@ def plot_finetune(tables: list[str | Path], out: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     return _save(plt, fig, out)
+
+
+def plot_throughput(series: dict[str, tuple[list[int], list[float]]], out: str | Path) -> Path:
+    """Env steps/s against batch size (log-log), one line per ``bench.throughput_series`` key.
+
+    Raw-stepping lines are dashed, training lines solid.
+    """
+    if not series:
+        raise ValueError("no throughput records to plot: run 'nervenet-jax bench' first")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(10, 5))
+    colours = plt.get_cmap("tab20")
+    for i, (label, (n, steps)) in enumerate(sorted(series.items())):
+        ax.plot(n, steps, marker="os^v"[i // 20 % 4], ls="--" if "raw stepping" in label else "-",
+                color=colours(i % 20), label=label)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("num_envs (per seed)")
+    ax.set_ylabel("env steps/s (all seeds)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    return _save(plt, fig, out)
+
