@@ -15,17 +15,23 @@ the env's observation size (no physics is compiled, so each program compiles in 
 
 With ``--raw`` it also times raw env stepping at the same batch (``bench.raw_stepping``) and
 estimates train/raw = physics / (physics + forward + update) per variant. Writes one JSON
-record per variant (with the device) to ``--out``.
+record per variant (with the device) to ``--out``. With ``--trace`` each record also holds
+the update's time per HLO op from a ``jax.profiler`` trace (``update_trace``: the 25 largest,
+with their share of the traced device time), and the compiled update's HLO is written beside it
+(``update_<variant>.hlo.txt.gz``) to look the op names up in.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import gzip
 import json
 import statistics
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -43,8 +49,8 @@ from nervenet_jax.train import (
 )
 
 
-def _time(fn, *args, repeats: int = 3) -> tuple[float, float]:
-    """(compile seconds, median seconds of ``repeats`` runs after a warm-up)."""
+def _time(fn, *args, repeats: int = 3) -> tuple[float, float, Any]:
+    """(compile seconds, median seconds of ``repeats`` runs after a warm-up, compiled fn)."""
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
@@ -54,11 +60,28 @@ def _time(fn, *args, repeats: int = 3) -> tuple[float, float]:
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         runs.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(runs)
+    return compile_s, statistics.median(runs), compiled
 
 
-def profile(cfg: TrainConfig, repeats: int = 3) -> dict[str, float]:
-    """Forward-pass and update seconds of one iteration of ``cfg`` (random inputs)."""
+def trace(compiled, *args, top: int = 25) -> dict[str, Any]:
+    """``bench.trace_ops`` of one run of ``compiled(*args)`` under ``jax.profiler``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        with jax.profiler.trace(tmp):
+            jax.block_until_ready(compiled(*args))
+        files = sorted(Path(tmp).rglob("*.xplane.pb"))
+        if not files:
+            raise RuntimeError(f"jax.profiler wrote no trace under {tmp}")
+        return bench.trace_ops(files[0], top)
+
+
+def profile(cfg: TrainConfig, repeats: int = 3, hlo_dir: Path | None = None,
+            with_trace: bool = False) -> dict[str, Any]:
+    """Forward-pass and update seconds of one iteration of ``cfg`` (random inputs).
+
+    ``with_trace``: also the update's time per HLO op from a profiler trace
+    (``update_trace``); ``hlo_dir``: write the compiled update's HLO there (gzip), to look
+    the traced op names up in.
+    """
     setup = make_setup(cfg)
     net = setup.network
     act_mask = setup.padded.act_mask.astype(jnp.float32)
@@ -78,7 +101,7 @@ def profile(cfg: TrainConfig, repeats: int = 3) -> dict[str, float]:
 
         return jax.lax.scan(step, key, obs)[1]
 
-    fwd_compile, fwd_s = _time(forward, params, obs, k_act, repeats=repeats)
+    fwd_compile, fwd_s, _ = _time(forward, params, obs, k_act, repeats=repeats)
     n = cfg.steps_per_iteration
     mean, log_std, _ = net.apply(params, obs[0, :1])
     batch = Batch(obs.reshape(n, n_obs), jax.random.normal(k_act, (n, n_act)) * act_mask,
@@ -88,10 +111,24 @@ def profile(cfg: TrainConfig, repeats: int = 3) -> dict[str, float]:
     ts = TrainState(params, optimizer.init(params), None, None, jax.random.PRNGKey(2),
                     jnp.float32(cfg.kl_coef), jnp.float32(cfg.learning_rate), jnp.int32(0))
     hyper = Hyper.from_config(cfg)
-    upd_compile, upd_s = _time(lambda ts, b: sgd(ts, b, hyper)[0].params, ts, batch,
-                               repeats=repeats)
-    return {"forward_s": fwd_s, "forward_compile_s": fwd_compile, "update_s": upd_s,
-            "update_compile_s": upd_compile}
+    upd_compile, upd_s, update = _time(lambda ts, b: sgd(ts, b, hyper)[0].params, ts, batch,
+                                       repeats=repeats)
+    rec: dict[str, Any] = {"forward_s": fwd_s, "forward_compile_s": fwd_compile,
+                           "update_s": upd_s, "update_compile_s": upd_compile}
+    if with_trace:
+        rec["update_trace"] = trace(update, ts, batch)
+    if hlo_dir is not None:
+        hlo_dir.mkdir(parents=True, exist_ok=True)
+        rec["update_hlo"] = str(hlo_dir / f"update_{variant_name(cfg)}.hlo.txt.gz")
+        with gzip.open(rec["update_hlo"], "wt") as f:
+            f.write(update.as_text())
+    return rec
+
+
+def variant_name(cfg: TrainConfig) -> str:
+    """``dense_t2_bf16x3`` (plus ``_select`` etc. for a typed matmul other than gather)."""
+    suffix = "" if cfg.typed_matmul == "gather" else f"_{cfg.typed_matmul}"
+    return f"{cfg.message_passing}_t{cfg.prop_steps}_{cfg.matmul_precision}{suffix}"
 
 
 def main() -> None:
@@ -106,6 +143,9 @@ def main() -> None:
     p.add_argument("--variants", default="segment:4:float32,dense:4:float32,segment:2:float32,"
                    "dense:2:float32,segment:2:bf16x3,dense:2:bf16x3")
     p.add_argument("--raw", action="store_true", help="also time raw env stepping (fast)")
+    p.add_argument("--trace", action="store_true",
+                   help="also trace one update with jax.profiler: its time per HLO op "
+                   "(update_trace in the record) and the compiled HLO (gzip) beside it")
     p.add_argument("--out", default="benchmarks/results/profile")
     args = p.parse_args()
     out = Path(args.out)
@@ -129,14 +169,14 @@ def main() -> None:
                "num_minibatches": args.num_minibatches, "update_epochs": args.update_epochs,
                "message_passing": mp, "prop_steps": int(steps), "matmul_precision": prec,
                "typed_matmul": typed,
-               **profile(cfg), **raw, "jax": jax.__version__,
+               **profile(cfg, hlo_dir=out if args.trace else None, with_trace=args.trace),
+               **raw, "jax": jax.__version__,
                "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
         if raw:
             rec["estimated_train_over_raw"] = raw["physics_s"] / (
                 raw["physics_s"] + rec["forward_s"] + rec["update_s"])
-        suffix = "" if typed == "gather" else f"_{typed}"
-        name = (f"{bench.device_slug(device)}_{args.env}_{args.model}_{mp}_t{steps}_{prec}"
-                f"{suffix}_n{args.num_envs}.json")
+        name = (f"{bench.device_slug(device)}_{args.env}_{args.model}_{variant_name(cfg)}"
+                f"_n{args.num_envs}.json")
         (out / name).write_text(json.dumps(rec, indent=1))
         print(json.dumps(rec), flush=True)
 

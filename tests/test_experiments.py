@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import gzip
 import importlib.util
 import os
+import re
 import tarfile
 from pathlib import Path
 
@@ -77,13 +79,26 @@ def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     assert len(calls) == 3
 
 
-def test_profile_update_times_a_tiny_update():
+def test_profile_update_times_a_tiny_update(tmp_path):
     """``profile_update.profile`` compiles and runs the real forward pass and PPO update."""
     from nervenet_jax.train import TrainConfig
 
     profile_update = _script("profile_update")
     cfg = TrainConfig(env="SnakeThree", model="nervenet", num_envs=4, unroll_length=4,
                       num_minibatches=2, update_epochs=1, prop_steps=1, typed_matmul="select")
-    times = profile_update.profile(cfg, repeats=1)
-    assert set(times) == {"forward_s", "forward_compile_s", "update_s", "update_compile_s"}
-    assert all(v > 0 for v in times.values())
+    times = profile_update.profile(cfg, repeats=1, hlo_dir=tmp_path, with_trace=True)
+    assert set(times) == {"forward_s", "forward_compile_s", "update_s", "update_compile_s",
+                          "update_trace", "update_hlo"}
+    assert all(times[k] > 0 for k in ("forward_s", "forward_compile_s", "update_s",
+                                      "update_compile_s"))
+    tr = times["update_trace"]
+    assert tr["ops"] and tr["total_s"] > 0
+    shares = [op["share"] for op in tr["ops"]]
+    assert shares == sorted(shares, reverse=True) and 0 < sum(shares) <= 1 + 1e-9
+    assert all(op["count"] >= 1 for op in tr["ops"])
+    kinds = {k["name"]: k["total_s"] for k in tr["kinds"]}
+    top = tr["ops"][0]
+    assert kinds[re.sub(r"[._-]?\d+$", "", top["name"])] >= top["total_s"]  # its kind
+    assert not any(k["name"][-1].isdigit() for k in tr["kinds"])
+    with gzip.open(times["update_hlo"], "rt") as f:
+        assert "HloModule" in f.read()

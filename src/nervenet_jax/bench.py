@@ -12,6 +12,7 @@ import dataclasses
 import json
 import os
 import platform
+import re
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -104,6 +105,56 @@ def device_slug(device: str) -> str:
 def peak_memory() -> int | None:
     stats = jax.devices()[0].memory_stats() or {}
     return stats.get("peak_bytes_in_use")
+
+
+# XLA:CPU's executor spans and markers around the ops of a host trace (not ops themselves)
+_EXECUTOR_EVENTS = ("ThunkExecutor", "end: ")
+
+
+def trace_ops(xplane: str | Path, top: int = 25) -> dict[str, Any]:
+    """Time per op name in a ``jax.profiler`` trace file (``*.xplane.pb``), largest first.
+
+    On a GPU the device planes' "XLA Ops" lines are summed (each event one launched HLO op or
+    fusion, named as in the compiled HLO); without device planes (a CPU) the host threads that
+    run XLA are, leaving out the Python thread and the CPU executor's own spans (which enclose
+    the ops, so they would be counted twice). Returns ``{"plane", "total_s", "ops": [{"name",
+    "total_s", "count", "share"}], "kinds": [...]}`` with the ``top`` largest ops, and the same
+    summed over op kinds (the name without its trailing number: ``loop_fusion``, ``dot``).
+    """
+    from jax.profiler import ProfileData
+
+    data = ProfileData.from_file(str(xplane))
+    planes = [pl for pl in data.planes if pl.name.startswith("/device:")]
+    if planes:
+        pick = lambda pl, line: line.name == "XLA Ops"  # noqa: E731
+    else:
+        planes = [pl for pl in data.planes if pl.name == "/host:CPU"]
+        pick = lambda pl, line: line.name != "python"  # noqa: E731
+    totals: dict[str, list[float]] = {}
+    for pl in planes:
+        for line in pl.lines:
+            if not pick(pl, line):
+                continue
+            for ev in line.events:
+                if ev.name.startswith(_EXECUTOR_EVENTS):
+                    continue
+                t = totals.setdefault(ev.name, [0.0, 0])
+                t[0] += ev.duration_ns * 1e-9
+                t[1] += 1
+    total = sum(t for t, _ in totals.values())
+    kinds: dict[str, list[float]] = {}
+    for name, (t, c) in totals.items():
+        k = kinds.setdefault(re.sub(r"[._-]?\d+$", "", name), [0.0, 0])
+        k[0] += t
+        k[1] += c
+
+    def rows(table: dict[str, list[float]]) -> list[dict[str, Any]]:
+        best = sorted(table.items(), key=lambda kv: -kv[1][0])[:top]
+        return [{"name": k, "total_s": t, "count": c, "share": t / total if total else 0.0}
+                for k, (t, c) in best]
+
+    return {"plane": ",".join(pl.name for pl in planes), "total_s": total,
+            "ops": rows(totals), "kinds": rows(kinds)}
 
 
 def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
