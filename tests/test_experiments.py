@@ -100,5 +100,6 @@ def test_profile_update_times_a_tiny_update(tmp_path):
     top = tr["ops"][0]
     assert kinds[re.sub(r"[._-]?\d+$", "", top["name"])] >= top["total_s"]  # its kind
     assert not any(k["name"][-1].isdigit() for k in tr["kinds"])
+    assert not any(k["name"] in ("while", "conditional") for k in tr["kinds"])  # containers
     with gzip.open(times["update_hlo"], "rt") as f:
         assert "HloModule" in f.read()

@@ -107,8 +107,9 @@ def peak_memory() -> int | None:
     return stats.get("peak_bytes_in_use")
 
 
-# XLA:CPU's executor spans and markers around the ops of a host trace (not ops themselves)
-_EXECUTOR_EVENTS = ("ThunkExecutor", "end: ")
+# Spans that enclose ops rather than being ones: XLA:CPU's executor and its markers, and the
+# control-flow ops (a scan's ``while``) whose span covers their body's ops
+_EXECUTOR_EVENTS = ("ThunkExecutor", "end: ", "while.", "conditional.")
 
 
 def trace_ops(xplane: str | Path, top: int = 25) -> dict[str, Any]:
@@ -116,10 +117,11 @@ def trace_ops(xplane: str | Path, top: int = 25) -> dict[str, Any]:
 
     On a GPU the device planes' "XLA Ops" lines are summed (each event one launched HLO op or
     fusion, named as in the compiled HLO); without device planes (a CPU) the host threads that
-    run XLA are, leaving out the Python thread and the CPU executor's own spans (which enclose
-    the ops, so they would be counted twice). Returns ``{"plane", "total_s", "ops": [{"name",
-    "total_s", "count", "share"}], "kinds": [...]}`` with the ``top`` largest ops, and the same
-    summed over op kinds (the name without its trailing number: ``loop_fusion``, ``dot``).
+    run XLA are, leaving out the Python thread. Spans that enclose ops (the CPU executor's,
+    ``while`` and ``conditional``) are not counted, so no time is counted twice. Returns
+    ``{"plane", "total_s", "ops": [{"name", "total_s", "count", "share"}], "kinds": [...]}``
+    with the ``top`` largest ops, and the same summed over op kinds (the name without its
+    trailing number: ``loop_fusion``, ``dot``).
     """
     from jax.profiler import ProfileData
 
