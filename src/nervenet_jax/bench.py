@@ -89,7 +89,7 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
                    "between markers) and a plot of throughput against batch size (--plot)")
     p.add_argument("--doc", default="docs/benchmarks.md", help="markdown file for --render")
     p.add_argument("--plot", default="docs/bench_throughput.png",
-                   help="picture for --render (written next to nothing else; '' for none)")
+                   help="picture for --render ('' for none)")
 
 
 def device_name() -> str:
@@ -412,4 +412,3 @@ def render_folder(records_dir: str | Path, doc: str | Path,
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(render_doc(text, records, link))
     return len(records)
-

@@ -227,4 +227,3 @@ def plot_throughput(series: dict[str, tuple[list[int], list[float]]], out: str |
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.01, 0.5))
     return _save(plt, fig, out)
-
