@@ -282,6 +282,14 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     assert ft["curves"] != ft["scratch_curves"]  # pre-trained weights, not a fresh start
     assert main(["plot", str(tmp_path), "--out", str(tmp_path / "ft.png")]) == 0
     assert (tmp_path / "ft.png").stat().st_size > 1000
+    # a table and run folders (here the fine-tuning run's own seed metrics) on one figure
+    run = str(tmp_path / "finetune-SnakeFour-nervenet")
+    assert main(["plot", str(tmp_path), run, "--out", str(tmp_path / "mixed.png")]) == 0
+    assert (tmp_path / "mixed.png").read_bytes() != (tmp_path / "ft.png").read_bytes()
+    assert main(["plot", str(tmp_path), run, "--metric", "kl",
+                 "--out", str(tmp_path / "bad.png")]) == 2
+    assert "episode returns only" in capsys.readouterr().err
+    assert not (tmp_path / "bad.png").exists()
     for seed in (0, 2):
         tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet" / f"seed{seed}")
         assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8

@@ -197,11 +197,13 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     tables = [r for r in args.runs if Path(r).suffix == ".json"
               or (Path(r) / "transfer.json").is_file()]
-    if tables and len(tables) != len(args.runs):
-        raise UsageError("plot either run folders (learning curves) or transfer tables "
-                         "(fine-tuning curves), not both at once")
-    out = plot_finetune(tables, args.out) if tables else plot_runs(args.runs, args.out,
-                                                                    args.metric)
+    runs = [r for r in args.runs if r not in tables]
+    if tables and runs and args.metric != "episode_return":
+        raise UsageError("transfer tables hold episode returns only: leave out --metric, or "
+                         "plot the run folders alone")
+    # with any transfer table: fine-tuning curves, run folders drawn beside them
+    out = plot_finetune(tables, args.out, runs) if tables else plot_runs(runs, args.out,
+                                                                          args.metric)
     print(f"wrote {out}")
     return 0
 

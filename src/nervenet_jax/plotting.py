@@ -107,11 +107,9 @@ def curve(rows: list[dict], metric: str, x: str = "env_steps") -> tuple[np.ndarr
     return np.array(xs), np.array(ys)
 
 
-def plot_runs(runs: list[str | Path], out: str | Path, metric: str = "episode_return",
-              labels: list[str] | None = None) -> Path:
-    """Learning curves: for each run, the mean over its seeds and a band of one std."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+def _draw_runs(ax, runs: list[str | Path], metric: str,
+               labels: list[str] | None = None, dashed: bool = False) -> None:
+    """Each run's mean over its seeds, with a band of one std."""
     for k, run in enumerate(runs):
         seeds = read_metrics(run)
         curves = [curve(rows, metric) for rows in seeds.values()]
@@ -122,8 +120,16 @@ def plot_runs(runs: list[str | Path], out: str | Path, metric: str = "episode_re
             warnings.simplefilter("ignore", RuntimeWarning)
             mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
         label = labels[k] if labels else f"{Path(run).name} ({len(curves)} seeds)"
-        ax.plot(x, mean, label=label)
-        ax.fill_between(x, mean - std, mean + std, alpha=0.25)
+        line, = ax.plot(x, mean, label=label, ls="--" if dashed else "-")
+        ax.fill_between(x, mean - std, mean + std, alpha=0.25, color=line.get_color(), lw=0)
+
+
+def plot_runs(runs: list[str | Path], out: str | Path, metric: str = "episode_return",
+              labels: list[str] | None = None) -> Path:
+    """Learning curves: for each run, the mean over its seeds and a band of one std."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    _draw_runs(ax, runs, metric, labels)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(metric.replace("_", " "))
     ax.grid(alpha=0.3)
@@ -179,10 +185,8 @@ def finetune_series(table: dict) -> dict[str, tuple[np.ndarray, np.ndarray, np.n
     return series
 
 
-def plot_finetune(tables: list[str | Path], out: str | Path) -> Path:
-    """Fine-tuned against from-scratch learning curves of ``transfer.json`` files (or folders)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+def _draw_finetune(ax, tables: list[str | Path]) -> int:
+    """The fine-tuning curves of ``transfer.json`` files (or folders); returns how many."""
     n, colours = 0, {}
     for path in tables:
         path = Path(path)
@@ -197,33 +201,27 @@ def plot_finetune(tables: list[str | Path], out: str | Path) -> Path:
                     ax.fill_between(x, np.nanmin(band, 0), np.nanmax(band, 0), color=colour,
                                     alpha=0.15, lw=0)
             n += 1
-    if not n:
+    return n
+
+
+def plot_finetune(tables: list[str | Path], out: str | Path,
+                  runs: list[str | Path] = ()) -> Path:
+    """Fine-tuned against from-scratch learning curves of ``transfer.json`` files (or folders).
+
+    ``runs``: training run folders (``seed*/metrics.jsonl``, e.g. a fine-tuning run's or a
+    from-scratch ``nervenet-jax train`` run's) drawn on the same axes, mean and one std over
+    their seeds; a folder whose name says ``scratch`` is dashed.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    n = _draw_finetune(ax, tables)
+    for run in runs:
+        _draw_runs(ax, [run], "episode_return", dashed="scratch" in Path(run).name)
+    if not n and not runs:
         raise ValueError("no fine-tuning curves in these tables: run 'nervenet-jax transfer' "
                          "with --finetune-steps N (and --scratch for the baseline)")
     ax.set_xlabel("environment steps on the target")
     ax.set_ylabel("episode return (training)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    return _save(plt, fig, out)
-
-
-def plot_throughput(series: dict[str, tuple[list[int], list[float]]], out: str | Path) -> Path:
-    """Env steps/s against batch size (log-log), one line per ``bench.throughput_series`` key.
-
-    Raw-stepping lines are dashed, training lines solid.
-    """
-    if not series:
-        raise ValueError("no throughput records to plot: run 'nervenet-jax bench' first")
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(10, 5))
-    colours = plt.get_cmap("tab20")
-    for i, (label, (n, steps)) in enumerate(sorted(series.items())):
-        ax.plot(n, steps, marker="os^v"[i // 20 % 4], ls="--" if "raw stepping" in label else "-",
-                color=colours(i % 20), label=label)
-    ax.set_xscale("log", base=2)
-    ax.set_yscale("log")
-    ax.set_xlabel("num_envs (per seed)")
-    ax.set_ylabel("env steps/s (all seeds)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.01, 0.5))
     return _save(plt, fig, out)
