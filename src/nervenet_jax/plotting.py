@@ -108,7 +108,8 @@ def curve(rows: list[dict], metric: str, x: str = "env_steps") -> tuple[np.ndarr
 
 
 def _draw_runs(ax, runs: list[str | Path], metric: str,
-               labels: list[str] | None = None, dashed: bool = False) -> None:
+               labels: list[str] | None = None, dashed: bool = False,
+               colour: str | None = None) -> None:
     """Each run's mean over its seeds, with a band of one std."""
     for k, run in enumerate(runs):
         seeds = read_metrics(run)
@@ -120,7 +121,7 @@ def _draw_runs(ax, runs: list[str | Path], metric: str,
             warnings.simplefilter("ignore", RuntimeWarning)
             mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
         label = labels[k] if labels else f"{Path(run).name} ({len(curves)} seeds)"
-        line, = ax.plot(x, mean, label=label, ls="--" if dashed else "-")
+        line, = ax.plot(x, mean, label=label, ls="--" if dashed else "-", color=colour)
         ax.fill_between(x, mean - std, mean + std, alpha=0.25, color=line.get_color(), lw=0)
 
 
@@ -185,9 +186,12 @@ def finetune_series(table: dict) -> dict[str, tuple[np.ndarray, np.ndarray, np.n
     return series
 
 
-def _draw_finetune(ax, tables: list[str | Path]) -> int:
-    """The fine-tuning curves of ``transfer.json`` files (or folders); returns how many."""
-    n, colours = 0, {}
+def _draw_finetune(ax, tables: list[str | Path], colours: dict[str, str]) -> int:
+    """The fine-tuning curves of ``transfer.json`` files (or folders); returns how many.
+
+    ``colours`` (pair and model -> colour) is filled in as new pairs come.
+    """
+    n = 0
     for path in tables:
         path = Path(path)
         table = json.loads((path / "transfer.json" if path.is_dir() else path).read_text())
@@ -210,13 +214,18 @@ def plot_finetune(tables: list[str | Path], out: str | Path,
 
     ``runs``: training run folders (``seed*/metrics.jsonl``, e.g. a fine-tuning run's or a
     from-scratch ``nervenet-jax train`` run's) drawn on the same axes, mean and one std over
-    their seeds; a folder whose name says ``scratch`` is dashed.
+    their seeds; a folder whose name says ``scratch`` is dashed, in the colour of the folder
+    named the same without it.
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    n = _draw_finetune(ax, tables)
-    for run in runs:
-        _draw_runs(ax, [run], "episode_return", dashed="scratch" in Path(run).name)
+    colours: dict[str, str] = {}
+    n = _draw_finetune(ax, tables, colours)
+    for run in runs:  # a run and its "scratch" counterpart share a colour
+        name = Path(run).name
+        key = name.replace("_scratch", "").replace("scratch_", "")
+        colour = colours.setdefault(key, f"C{len(colours) % 10}")
+        _draw_runs(ax, [run], "episode_return", dashed="scratch" in name, colour=colour)
     if not n and not runs:
         raise ValueError("no fine-tuning curves in these tables: run 'nervenet-jax transfer' "
                          "with --finetune-steps N (and --scratch for the baseline)")
@@ -224,4 +233,26 @@ def plot_finetune(tables: list[str | Path], out: str | Path,
     ax.set_ylabel("episode return (training)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
+    return _save(plt, fig, out)
+
+
+def plot_throughput(series: dict[str, tuple[list[int], list[float]]], out: str | Path) -> Path:
+    """Env steps/s against batch size (log-log), one line per ``bench.throughput_series`` key.
+
+    Raw-stepping lines are dashed, training lines solid.
+    """
+    if not series:
+        raise ValueError("no throughput records to plot: run 'nervenet-jax bench' first")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(10, 5))
+    colours = plt.get_cmap("tab20")
+    for i, (label, (n, steps)) in enumerate(sorted(series.items())):
+        ax.plot(n, steps, marker="os^v"[i // 20 % 4], ls="--" if "raw stepping" in label else "-",
+                color=colours(i % 20), label=label)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("num_envs (per seed)")
+    ax.set_ylabel("env steps/s (all seeds)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.01, 0.5))
     return _save(plt, fig, out)
