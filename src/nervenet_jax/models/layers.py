@@ -73,6 +73,8 @@ def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array,
     w, b = p["w"], p["b"][type_ids]
     if impl == "gather":
         return jnp.einsum("...ni,nio->...no", x, w[type_ids], precision=precision) + b
+    if impl == "group":
+        return _grouped_matmul(x, w, type_ids, precision) + b
     types, n_in, n_out = w.shape
     onehot = jax.nn.one_hot(type_ids, types, dtype=x.dtype)  # (n, T)
     if impl == "select":
@@ -82,8 +84,6 @@ def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array,
     if impl == "stack":
         xs = (x[..., None, :] * onehot[:, :, None]).reshape(x.shape[:-1] + (types * n_in,))
         return jnp.matmul(xs, w.reshape(types * n_in, n_out), precision=precision) + b
-    if impl == "group":
-        return _grouped_matmul(x, w, type_ids, precision) + b
     raise ValueError(f"unknown typed matmul {impl!r}; choose one of {list(TYPED_MATMULS)}")
 
 
@@ -95,11 +95,10 @@ def _grouped_matmul(x: jax.Array, w: jax.Array, type_ids: jax.Array,
     except jax.errors.TracerArrayConversionError as err:
         raise ValueError("typed_matmul='group' needs the type ids as constants (a graph closed "
                          "over by the network); use 'gather' for traced type ids") from err
-    types = np.unique(ids)
-    order = np.concatenate([np.flatnonzero(ids == t) for t in types])
-    parts = [jnp.matmul(x[..., np.flatnonzero(ids == t), :], w[t], precision=precision)
-             for t in types]
-    return jnp.concatenate(parts, axis=-2)[..., np.argsort(order), :]
+    rows = [np.flatnonzero(ids == t) for t in np.unique(ids)]
+    parts = [jnp.matmul(x[..., r, :], w[t], precision=precision)
+             for t, r in zip(np.unique(ids), rows, strict=True)]
+    return jnp.concatenate(parts, axis=-2)[..., np.argsort(np.concatenate(rows)), :]
 
 
 def mlp_init(key: jax.Array, sizes: list[int], out_scale: float = 1.0,
