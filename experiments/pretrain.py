@@ -74,6 +74,11 @@ PLANS = {
                      **dict(SMALL, reset_pool=4096)),
                  job("SnakeThree", "nervenet", 12e6, tag="-cpu-recipe", **SNAKE_CPU),
                  job("SnakeFour", "nervenet", 7e6, tag="-cpu-recipe", **SNAKE_CPU)],
+    # session 11: the 2,048-step variant (shipped at 1.536M steps) continued to 6M per seed,
+    # every 250 updates kept, with the measured-faster network settings of the bench
+    "six-small-6m": [job("CentipedeSix", "nervenet", 6e6, tag="-small", snapshots=True,
+                         **dict(SMALL, reset_pool=256, message_passing="dense",
+                                matmul_precision="bf16x3"))],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

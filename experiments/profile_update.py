@@ -4,8 +4,8 @@ and the PPO update, timed apart from MJX, for each network variant.
     python experiments/profile_update.py --env CentipedeSix --num-envs 4096 \
         --variants segment:4:float32,dense:4:float32,segment:2:float32,dense:2:bf16x3
 
-A variant is ``message_passing:prop_steps:matmul_precision[:typed_matmul]`` (typed_matmul
-defaults to gather). For each, on random inputs of
+A variant is ``message_passing:prop_steps:matmul_precision[:typed_matmul[:layout]]``
+(typed_matmul defaults to gather, layout to batch). For each, on random inputs of
 the env's observation size (no physics is compiled, so each program compiles in seconds):
 
 - ``forward_s``: ``unroll_length`` policy steps (``net.apply`` and action sampling) over
@@ -126,8 +126,10 @@ def profile(cfg: TrainConfig, repeats: int = 3, hlo_dir: Path | None = None,
 
 
 def variant_name(cfg: TrainConfig) -> str:
-    """``dense_t2_bf16x3`` (plus ``_select`` etc. for a typed matmul other than gather)."""
+    """``dense_t2_bf16x3`` (plus ``_select`` etc. for a typed matmul other than gather and
+    ``_node`` for the node-major layout)."""
     suffix = "" if cfg.typed_matmul == "gather" else f"_{cfg.typed_matmul}"
+    suffix += "" if cfg.layout == "batch" else f"_{cfg.layout}"
     return f"{cfg.message_passing}_t{cfg.prop_steps}_{cfg.matmul_precision}{suffix}"
 
 
@@ -160,15 +162,16 @@ def main() -> None:
         raw["physics_s"] = base.steps_per_iteration / raw["raw_env_steps_per_s"]
         print(json.dumps(raw), flush=True)
     for spec in args.variants.split(","):
-        mp, steps, prec, typed = (spec.split(":") + ["gather"])[:4]
+        mp, steps, prec, *rest = spec.split(":")
+        typed, layout = (rest + ["gather", "batch"][len(rest):])[:2]
         cfg = dataclasses.replace(base, message_passing=mp, prop_steps=int(steps),
-                                  matmul_precision=prec, typed_matmul=typed)
+                                  matmul_precision=prec, typed_matmul=typed, layout=layout)
         cfg.validate()
         rec = {"device": device, "env": args.env, "model": args.model,
                "num_envs": args.num_envs, "unroll_length": args.unroll_length,
                "num_minibatches": args.num_minibatches, "update_epochs": args.update_epochs,
                "message_passing": mp, "prop_steps": int(steps), "matmul_precision": prec,
-               "typed_matmul": typed,
+               "typed_matmul": typed, "layout": layout,
                **profile(cfg, hlo_dir=out if args.trace else None, with_trace=args.trace),
                **raw, "jax": jax.__version__,
                "time": time.strftime("%Y-%m-%dT%H:%M:%S")}

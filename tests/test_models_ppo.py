@@ -124,6 +124,28 @@ def test_typed_matmuls_agree(spec):
             np.testing.assert_allclose(a, b, atol=2e-5)
 
 
+@pytest.mark.parametrize("model,spec", [
+    ("nervenet", models.GNNSpec(prop_steps=2, output="per_kind", typed_matmul="group")),
+    ("nervenet", models.GNNSpec(prop_steps=2, message_passing="dense", value="gnn")),
+    ("nervenet", models.GNNSpec(aggregation="max", update="mlp", value="shared",
+                                typed_matmul="select")),
+    ("treenet", models.GNNSpec(prop_steps=2, message_passing="dense", typed_matmul="stack")),
+])
+def test_node_major_layout_agrees(model, spec):
+    """layout='node' computes the same network as 'batch', over any leading batch shape."""
+    pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
+    net = models.make_network(model, pg, spec)
+    node = models.make_network(model, pg, spec._replace(layout="node"))
+    params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
+    obs = jnp.stack([OBS, -OBS])  # (2, 5, obs): two leading axes
+    for o in (obs, OBS[0]):
+        for a, b in zip(node.apply(params, o), net.apply(params, o), strict=True):
+            assert a.shape == b.shape
+            np.testing.assert_allclose(a, b, atol=2e-5)
+    with pytest.raises(ValueError, match="layout"):
+        models.make_network(model, pg, spec._replace(layout="nodes"))
+
+
 def test_matmul_precision_names():
     from nervenet_jax.models.layers import dot_precision
 

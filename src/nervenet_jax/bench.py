@@ -41,6 +41,7 @@ class BenchPlan:
     message_passing: tuple[str, ...] = ("segment",)
     matmul_precision: tuple[str, ...] = ("float32",)
     typed_matmul: str = "gather"
+    layout: str = "batch"
     reset_pool: int = 0
 
     @classmethod
@@ -55,7 +56,8 @@ class BenchPlan:
                    batch_mode=args.batch_mode, prop_steps=args.prop_steps,
                    message_passing=split(args.message_passing),
                    matmul_precision=split(args.matmul_precision),
-                   typed_matmul=args.typed_matmul, reset_pool=args.reset_pool)
+                   typed_matmul=args.typed_matmul, layout=args.layout,
+                   reset_pool=args.reset_pool)
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -80,6 +82,9 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--typed-matmul", default="gather",
                    help="how typed (per node / edge type) layers are computed: gather, select, "
                    "stack, group (TrainConfig.typed_matmul)")
+    p.add_argument("--layout", default="batch", choices=["batch", "node"],
+                   help="memory layout of the GNN's node states: batch (..., N, H) or node "
+                   "(N, B, H) (TrainConfig.layout)")
     p.add_argument("--reset-pool", type=int, default=0,
                    help="restart finished episodes from a pool of this many initial states "
                    "(TrainConfig.reset_pool; 0: fresh resets)")
@@ -237,7 +242,7 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                                           prop_steps=plan.prop_steps, message_passing=mp,
                                           matmul_precision=prec,
                                           typed_matmul=plan.typed_matmul,
-                                          reset_pool=plan.reset_pool)
+                                          layout=plan.layout, reset_pool=plan.reset_pool)
                         tr = training(cfg, s)
                         if s == 1:
                             one_seed_wall[(model, mp, prec)] = tr["train_wall_s"]
@@ -269,6 +274,7 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
             rec["prop_steps"] = cfg.prop_steps
             rec["message_passing"] = cfg.message_passing
             rec["typed_matmul"] = cfg.typed_matmul
+            rec["layout"] = cfg.layout
     return rec
 
 
@@ -283,6 +289,8 @@ def variant(record: dict) -> str:
         parts.append(record["matmul_precision"])
     if record.get("typed_matmul", "gather") != "gather":
         parts.append(record["typed_matmul"])
+    if record.get("layout", "batch") != "batch":
+        parts.append(record["layout"])
     if record.get("reset_pool"):
         parts.append(f"pool{record['reset_pool']}")
     return "_".join(parts)

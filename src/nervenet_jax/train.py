@@ -68,6 +68,8 @@ class TrainConfig:
     matmul_precision: str = "float32"
     # how per-type layers are computed (same values, different speed): gather, select, stack, group
     typed_matmul: str = "gather"
+    # memory layout of the GNN's node states (same values): batch (..., N, H) or node (N, B, H)
+    layout: str = "batch"
     # physics
     profile: str = "faithful"
     max_episode_steps: int = 1000
@@ -152,6 +154,9 @@ class TrainConfig:
         if self.typed_matmul not in models.TYPED_MATMULS:
             raise ValueError(f"unknown typed_matmul {self.typed_matmul!r}; choose one of "
                              f"{list(models.TYPED_MATMULS)}")
+        if self.layout not in models.LAYOUTS:
+            raise ValueError(f"unknown layout {self.layout!r}; choose one of "
+                             f"{list(models.LAYOUTS)}")
         if self.model in ("nervenet", "treenet"):
             models.check_spec(self.gnn_spec())
 

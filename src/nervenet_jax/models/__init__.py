@@ -3,6 +3,7 @@
 from nervenet_jax.models.layers import MATMUL_PRECISIONS, TYPED_MATMULS
 from nervenet_jax.models.networks import (
     AGGREGATIONS,
+    LAYOUTS,
     MESSAGE_PASSING,
     MODELS,
     OUTPUT_MODES,
@@ -15,6 +16,6 @@ from nervenet_jax.models.networks import (
 )
 from nervenet_jax.models.transfer import TRANSFER_MODES, pad_params, transfer_params
 
-__all__ = ["AGGREGATIONS", "MATMUL_PRECISIONS", "MESSAGE_PASSING", "MODELS", "OUTPUT_MODES",
-           "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES", "VALUE_MODES", "GNNSpec", "Network",
-           "check_spec", "make_network", "pad_params", "transfer_params"]
+__all__ = ["AGGREGATIONS", "LAYOUTS", "MATMUL_PRECISIONS", "MESSAGE_PASSING", "MODELS",
+           "OUTPUT_MODES", "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES", "VALUE_MODES", "GNNSpec",
+           "Network", "check_spec", "make_network", "pad_params", "transfer_params"]

@@ -64,17 +64,27 @@ def dense(p: Params, x: jax.Array, precision: str = PRECISION) -> jax.Array:
     return jnp.matmul(x, p["w"], precision=precision) + p["b"]
 
 
-def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array,
-                precision: str = PRECISION, impl: str = "gather") -> jax.Array:
-    """Per-row weights: ``x[..., n, :] @ w[type_ids[n]]`` for typed weights ``w: (T, in, out)``.
+def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array, precision: str = PRECISION,
+                impl: str = "gather", node_axis: int = -2) -> jax.Array:
+    """Per-row weights: ``x[n] @ w[type_ids[n]]`` for typed weights ``w: (T, in, out)``.
 
-    ``impl`` is one of ``TYPED_MATMULS``.
+    The rows ``n`` are ``x``'s axis ``node_axis``: -2 (``(..., N, in)``, batch-major) or 0
+    (``(N, ..., in)``, node-major, where each row's matmul needs no transpose). ``impl`` is one
+    of ``TYPED_MATMULS``.
     """
+    if node_axis not in (0, -2):
+        raise ValueError(f"node_axis must be 0 or -2, got {node_axis}")
+    if node_axis == 0 and x.ndim > 2 and impl in ("select", "stack"):
+        y = typed_dense(p, jnp.moveaxis(x, 0, -2), type_ids, precision, impl)
+        return jnp.moveaxis(y, -2, 0)
     w, b = p["w"], p["b"][type_ids]
+    if node_axis == 0:
+        b = b.reshape(b.shape[:1] + (1,) * (x.ndim - 2) + b.shape[1:])
     if impl == "gather":
-        return jnp.einsum("...ni,nio->...no", x, w[type_ids], precision=precision) + b
+        spec = "n...i,nio->n...o" if node_axis == 0 else "...ni,nio->...no"
+        return jnp.einsum(spec, x, w[type_ids], precision=precision) + b
     if impl == "group":
-        return _grouped_matmul(x, w, type_ids, precision) + b
+        return _grouped_matmul(x, w, type_ids, precision, node_axis) + b
     types, n_in, n_out = w.shape
     onehot = jax.nn.one_hot(type_ids, types, dtype=x.dtype)  # (n, T)
     if impl == "select":
@@ -87,18 +97,20 @@ def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array,
     raise ValueError(f"unknown typed matmul {impl!r}; choose one of {list(TYPED_MATMULS)}")
 
 
-def _grouped_matmul(x: jax.Array, w: jax.Array, type_ids: jax.Array,
-                    precision: str) -> jax.Array:
-    """``x[..., n, :] @ w[type_ids[n]]`` as one matmul per type over that type's rows."""
+def _grouped_matmul(x: jax.Array, w: jax.Array, type_ids: jax.Array, precision: str,
+                    node_axis: int) -> jax.Array:
+    """``x[n] @ w[type_ids[n]]``: one matmul per type over its rows (axis ``node_axis``)."""
     try:
         ids = np.asarray(type_ids)
     except jax.errors.TracerArrayConversionError as err:
         raise ValueError("typed_matmul='group' needs the type ids as constants (a graph closed "
                          "over by the network); use 'gather' for traced type ids") from err
-    rows = [np.flatnonzero(ids == t) for t in np.unique(ids)]
-    parts = [jnp.matmul(x[..., r, :], w[t], precision=precision)
-             for t, r in zip(np.unique(ids), rows, strict=True)]
-    return jnp.concatenate(parts, axis=-2)[..., np.argsort(np.concatenate(rows)), :]
+    types = np.unique(ids)
+    rows = [np.flatnonzero(ids == t) for t in types]
+    parts = [jnp.matmul(jnp.take(x, r, axis=node_axis), w[t], precision=precision)
+             for t, r in zip(types, rows, strict=True)]
+    order = np.argsort(np.concatenate(rows))
+    return jnp.take(jnp.concatenate(parts, axis=node_axis), order, axis=node_axis)
 
 
 def mlp_init(key: jax.Array, sizes: list[int], out_scale: float = 1.0,
@@ -111,11 +123,11 @@ def mlp_init(key: jax.Array, sizes: list[int], out_scale: float = 1.0,
 
 def mlp(layers: list[Params], x: jax.Array, act: Activation = jnp.tanh,
         type_ids: jax.Array | None = None, precision: str = PRECISION,
-        impl: str = "gather") -> jax.Array:
+        impl: str = "gather", node_axis: int = -2) -> jax.Array:
     """Hidden layers with ``act``, linear last layer (typed layers when ``type_ids`` is given)."""
     for i, p in enumerate(layers):
         x = dense(p, x, precision) if type_ids is None else \
-            typed_dense(p, x, type_ids, precision, impl)
+            typed_dense(p, x, type_ids, precision, impl, node_axis)
         if i < len(layers) - 1:
             x = act(x)
     return x
@@ -128,10 +140,11 @@ def gru_init(key: jax.Array, n_in: int, hidden: int, types: int) -> Params:
 
 
 def typed_gru(p: Params, x: jax.Array, h: jax.Array, type_ids: jax.Array,
-              precision: str = PRECISION, impl: str = "gather") -> jax.Array:
+              precision: str = PRECISION, impl: str = "gather", node_axis: int = -2
+              ) -> jax.Array:
     """A GRU cell with one set of weights per node type; input ``x``, state ``h``."""
-    gx = typed_dense(p["x"], x, type_ids, precision, impl)
-    gh = typed_dense(p["h"], h, type_ids, precision, impl)
+    gx = typed_dense(p["x"], x, type_ids, precision, impl, node_axis)
+    gh = typed_dense(p["h"], h, type_ids, precision, impl, node_axis)
     xr, xz, xn = jnp.split(gx, 3, axis=-1)
     hr, hz, hn = jnp.split(gh, 3, axis=-1)
     r = jax.nn.sigmoid(xr + hr)

@@ -34,6 +34,10 @@ VALUE_MODES = ("mlp", "gnn", "shared")  # NerveNet-MLP, NerveNet-2, NerveNet-1
 AGGREGATIONS = ("mean", "sum", "max")
 UPDATES = ("gru", "mlp")
 MESSAGE_PASSING = ("segment", "dense")
+# Memory layout of the node states: "batch" keeps (..., N, hidden) throughout; "node" flattens the
+# batch and keeps (N, B, hidden), so each per-node-type matmul and each adjacency product is a
+# plain (or leading-batch) GEMM with no transpose. Same values, different speed.
+LAYOUTS = ("batch", "node")
 OUTPUT_MODES = ("shared", "per_kind")
 
 
@@ -61,6 +65,7 @@ class GNNSpec(NamedTuple):
     value_hidden: tuple[int, ...] = (64, 64)
     matmul_precision: str = "float32"  # one of layers.MATMUL_PRECISIONS, for every model
     typed_matmul: str = "gather"  # one of layers.TYPED_MATMULS
+    layout: str = "batch"  # one of LAYOUTS
 
 
 def _check(value: str, allowed: tuple[str, ...], what: str) -> None:
@@ -77,6 +82,7 @@ def check_spec(spec: GNNSpec) -> None:
     _check(spec.value, VALUE_MODES, "value mode")
     _check(spec.matmul_precision, tuple(MATMUL_PRECISIONS), "matmul precision")
     _check(spec.typed_matmul, TYPED_MATMULS, "typed matmul")
+    _check(spec.layout, LAYOUTS, "layout")
     if spec.hidden <= spec.kind_embed:
         raise ValueError(f"hidden ({spec.hidden}) must exceed kind_embed ({spec.kind_embed})")
     if spec.prop_steps < 0:
@@ -101,21 +107,42 @@ def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
 
 def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.Array:
     """Node states ``(..., N, hidden)`` after ``prop_steps`` rounds of message passing."""
+    h = _states(p, g, obs, spec)
+    if spec.layout == "node":  # (N, B, H) -> (..., N, H)
+        h = jnp.moveaxis(h, 0, 1).reshape(obs.shape[:-1] + h.shape[:1] + h.shape[2:])
+    return h
+
+
+def _node_axis(spec: GNNSpec) -> int:
+    return 0 if spec.layout == "node" else -2
+
+
+def _states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.Array:
+    """Node states in ``spec.layout``: ``(..., N, H)`` ("batch") or ``(N, B, H)`` ("node", with
+    the leading axes of ``obs`` flattened into ``B``)."""
     prec = dot_precision(spec.matmul_precision)
-    node_mask = g.node_mask[:, None].astype(obs.dtype)
-    x = obs[..., g.obs_index] * g.obs_mask
-    e = jnp.tanh(typed_dense(p["input"], x, g.node_type, prec, spec.typed_matmul))
-    kind = jnp.broadcast_to(p["kind_embed"][g.node_kind], e.shape[:-1] + (spec.kind_embed,))
-    h0 = jnp.concatenate([e, kind], axis=-1) * node_mask
+    ax, impl = _node_axis(spec), spec.typed_matmul
+    if spec.layout == "node":
+        x = jnp.moveaxis(obs.reshape(-1, obs.shape[-1])[:, g.obs_index], 1, 0)  # (N, B, k)
+        x = x * g.obs_mask[:, None, :]
+        col = (slice(None), None, None)  # per-node constants broadcast over (B, H)
+    else:
+        x = obs[..., g.obs_index] * g.obs_mask
+        col = (slice(None), None)
+    node_mask = g.node_mask.astype(obs.dtype)[col]
+    e = jnp.tanh(typed_dense(p["input"], x, g.node_type, prec, impl, ax))
+    kind = p["kind_embed"][g.node_kind][col[:-1]]
+    h0 = jnp.concatenate([e, jnp.broadcast_to(kind, e.shape[:-1] + kind.shape[-1:])], -1)
+    h0 = h0 * node_mask
     aggregate = _aggregator(g, spec)
 
     def propagate(h: jax.Array, _: None) -> tuple[jax.Array, None]:
         agg = aggregate(p["message"], h)
         if spec.update == "gru":
-            new = typed_gru(p["update"], agg, h, g.node_type, prec, spec.typed_matmul)
+            new = typed_gru(p["update"], agg, h, g.node_type, prec, impl, ax)
         else:
             new = jnp.tanh(typed_dense(p["update"], jnp.concatenate([agg, h], -1), g.node_type,
-                                       prec, spec.typed_matmul))
+                                       prec, impl, ax))
         return new * node_mask, None
 
     h, _ = jax.lax.scan(propagate, h0, None, length=spec.prop_steps)
@@ -123,12 +150,16 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.
 
 
 def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], jax.Array]:
-    """Message (tanh MLP per edge type) + aggregation over in-coming edges, as ``f(p, h)``."""
+    """Message (tanh MLP per edge type) + aggregation over in-coming edges, as ``f(p, h)``
+    for node states in ``spec.layout``."""
     n = g.num_nodes
     prec = dot_precision(spec.matmul_precision)
+    node_major = spec.layout == "node"
     edge_mask = g.edge_mask.astype(jnp.float32)
     in_degree = jax.ops.segment_sum(edge_mask, g.receivers, num_segments=n)
     inv_degree = (1.0 / jnp.maximum(in_degree, 1.0))[:, None]
+    if node_major:
+        inv_degree = inv_degree[:, None]
 
     if spec.message_passing == "dense" and spec.aggregation != "max":
         present = np.unique(np.asarray(g.edge_type)[np.asarray(g.edge_mask)])
@@ -136,17 +167,25 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
 
         def dense_agg(p: Params, h: jax.Array) -> jax.Array:
             w, b = p["w"][present], p["b"][present]
-            msgs = jnp.tanh(jnp.einsum("...nh,thk->...tnk", h, w, precision=prec)
-                            + b[:, None, :])
-            agg = jnp.einsum("trs,...tsk->...rk", adjacency, msgs, precision=prec)
+            if node_major:  # per edge type: messages (S, B, K), then one (R, S) @ (S, B*K) GEMM
+                agg = sum(jnp.einsum("rs,s...k->r...k", adjacency[t],
+                                     jnp.tanh(jnp.matmul(h, w[t], precision=prec) + b[t]),
+                                     precision=prec) for t in range(len(present)))
+            else:
+                msgs = jnp.tanh(jnp.einsum("...nh,thk->...tnk", h, w, precision=prec)
+                                + b[:, None, :])
+                agg = jnp.einsum("trs,...tsk->...rk", adjacency, msgs, precision=prec)
             return agg * inv_degree if spec.aggregation == "mean" else agg
 
         return dense_agg
 
     def segment_agg(p: Params, h: jax.Array) -> jax.Array:
-        msgs = jnp.tanh(typed_dense(p, h[..., g.senders, :], g.edge_type, prec,
-                                    spec.typed_matmul))  # (..., E, H)
-        msgs = jnp.moveaxis(msgs, -2, 0)  # segment ops reduce over the leading axis
+        if node_major:
+            msgs = jnp.tanh(typed_dense(p, h[g.senders], g.edge_type, prec, spec.typed_matmul, 0))
+        else:
+            msgs = jnp.tanh(typed_dense(p, h[..., g.senders, :], g.edge_type, prec,
+                                        spec.typed_matmul))  # (..., E, H)
+            msgs = jnp.moveaxis(msgs, -2, 0)  # segment ops reduce over the leading axis
         if spec.aggregation == "max":
             msgs = jnp.where(g.edge_mask.reshape((-1,) + (1,) * (msgs.ndim - 1)), msgs, -jnp.inf)
             agg = jax.ops.segment_max(msgs, g.receivers, num_segments=n)
@@ -154,15 +193,24 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
         else:
             msgs = msgs * edge_mask.reshape((-1,) + (1,) * (msgs.ndim - 1))
             agg = jax.ops.segment_sum(msgs, g.receivers, num_segments=n)
-        agg = jnp.moveaxis(agg, 0, -2)
+        agg = agg if node_major else jnp.moveaxis(agg, 0, -2)
         return agg * inv_degree if spec.aggregation == "mean" else agg
 
     return segment_agg
 
 
-def _masked_mean(h: jax.Array, mask: jax.Array) -> jax.Array:
-    m = mask.astype(h.dtype)[:, None]
-    return jnp.sum(h * m, axis=-2) / jnp.maximum(jnp.sum(m), 1.0)
+def _pooled(h: jax.Array, g: PaddedGraph, spec: GNNSpec, lead: tuple[int, ...]) -> jax.Array:
+    """The mean over real nodes of states in ``spec.layout``, as ``lead + (H,)``."""
+    ax = _node_axis(spec)
+    m = g.node_mask.astype(h.dtype)
+    m = m.reshape((-1,) + (1,) * (h.ndim - 1)) if ax == 0 else m[:, None]
+    mean = jnp.sum(h * m, axis=ax) / jnp.maximum(jnp.sum(m), 1.0)
+    return mean.reshape(lead + mean.shape[-1:])
+
+
+def _node_rows(h: jax.Array, index: jax.Array | int, spec: GNNSpec) -> jax.Array:
+    """The states of the nodes ``index`` (keeping the layout's node axis for an array)."""
+    return h[index] if spec.layout == "node" else h[..., index, :]
 
 
 # -- the actor-critics -----------------------------------------------------------------------
@@ -196,12 +244,13 @@ def _value_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
 
 def _value_apply(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array,
                  spec: GNNSpec) -> jax.Array:
+    """The value of ``obs``; ``h`` are the policy's node states in ``spec.layout``."""
     prec = dot_precision(spec.matmul_precision)
     if spec.value == "mlp":
         return mlp(p["mlp"], obs, precision=prec)[..., 0]
     if spec.value == "gnn":
-        h = gnn_states(p["gnn"], g, obs, spec)
-    return mlp(p["head"], _masked_mean(h, g.node_mask), precision=prec)[..., 0]
+        h = _states(p["gnn"], g, obs, spec)
+    return mlp(p["head"], _pooled(h, g, spec, obs.shape[:-1]), precision=prec)[..., 0]
 
 
 def _nervenet(g: PaddedGraph, spec: GNNSpec) -> Network:
@@ -220,11 +269,17 @@ def _nervenet(g: PaddedGraph, spec: GNNSpec) -> Network:
         }
 
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        h = gnn_states(p["gnn"], g, obs, spec)
-        h_act = h[..., g.act_node, :]
-        out = mlp(p["output"], h_act, type_ids=g.act_kind if spec.output == "per_kind" else None,
-                  precision=dot_precision(spec.matmul_precision), impl=spec.typed_matmul)
-        mean = jnp.sum(out * jax.nn.one_hot(g.act_slot, slots), axis=-1) * act_mask
+        h = _states(p["gnn"], g, obs, spec)
+        out = mlp(p["output"], _node_rows(h, g.act_node, spec),
+                  type_ids=g.act_kind if spec.output == "per_kind" else None,
+                  precision=dot_precision(spec.matmul_precision), impl=spec.typed_matmul,
+                  node_axis=_node_axis(spec))
+        slot = jax.nn.one_hot(g.act_slot, slots)
+        if spec.layout == "node":  # (A, B, slots) -> (..., A)
+            mean = jnp.sum(out * slot[:, None, :], axis=-1).T.reshape(obs.shape[:-1] + (-1,))
+        else:
+            mean = jnp.sum(out * slot, axis=-1)
+        mean = mean * act_mask
         log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
         return mean, log_std, _value_apply(p["value"], g, obs, h, spec)
 
@@ -246,9 +301,10 @@ def _treenet(g: PaddedGraph, spec: GNNSpec) -> Network:
         }
 
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        h = gnn_states(p["gnn"], g, obs, spec)
-        mean = mlp(p["output"], h[..., super_node, :],
-                   precision=dot_precision(spec.matmul_precision)) * act_mask
+        h = _states(p["gnn"], g, obs, spec)
+        mean = mlp(p["output"], _node_rows(h, super_node, spec),
+                   precision=dot_precision(spec.matmul_precision))
+        mean = mean.reshape(obs.shape[:-1] + mean.shape[-1:]) * act_mask
         log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
         return mean, log_std, _value_apply(p["value"], g, obs, h, spec)
 
