@@ -105,21 +105,14 @@ def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
     return params
 
 
-def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.Array:
-    """Node states ``(..., N, hidden)`` after ``prop_steps`` rounds of message passing."""
-    h = _states(p, g, obs, spec)
-    if spec.layout == "node":  # (N, B, H) -> (..., N, H)
-        h = jnp.moveaxis(h, 0, 1).reshape(obs.shape[:-1] + h.shape[:1] + h.shape[2:])
-    return h
-
-
 def _node_axis(spec: GNNSpec) -> int:
     return 0 if spec.layout == "node" else -2
 
 
-def _states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.Array:
-    """Node states in ``spec.layout``: ``(..., N, H)`` ("batch") or ``(N, B, H)`` ("node", with
-    the leading axes of ``obs`` flattened into ``B``)."""
+def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.Array:
+    """Node states after ``prop_steps`` rounds of message passing, in ``spec.layout``:
+    ``(..., N, H)`` ("batch") or ``(N, B, H)`` ("node", the leading axes of ``obs`` flattened
+    into ``B``)."""
     prec = dot_precision(spec.matmul_precision)
     ax, impl = _node_axis(spec), spec.typed_matmul
     if spec.layout == "node":
@@ -249,7 +242,7 @@ def _value_apply(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array,
     if spec.value == "mlp":
         return mlp(p["mlp"], obs, precision=prec)[..., 0]
     if spec.value == "gnn":
-        h = _states(p["gnn"], g, obs, spec)
+        h = gnn_states(p["gnn"], g, obs, spec)
     return mlp(p["head"], _pooled(h, g, spec, obs.shape[:-1]), precision=prec)[..., 0]
 
 
@@ -269,7 +262,7 @@ def _nervenet(g: PaddedGraph, spec: GNNSpec) -> Network:
         }
 
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        h = _states(p["gnn"], g, obs, spec)
+        h = gnn_states(p["gnn"], g, obs, spec)
         out = mlp(p["output"], _node_rows(h, g.act_node, spec),
                   type_ids=g.act_kind if spec.output == "per_kind" else None,
                   precision=dot_precision(spec.matmul_precision), impl=spec.typed_matmul,
@@ -301,7 +294,7 @@ def _treenet(g: PaddedGraph, spec: GNNSpec) -> Network:
         }
 
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        h = _states(p["gnn"], g, obs, spec)
+        h = gnn_states(p["gnn"], g, obs, spec)
         mean = mlp(p["output"], _node_rows(h, super_node, spec),
                    precision=dot_precision(spec.matmul_precision))
         mean = mean.reshape(obs.shape[:-1] + mean.shape[-1:]) * act_mask
