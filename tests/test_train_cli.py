@@ -258,6 +258,21 @@ def test_heat_map_of_a_table(tmp_path):
     assert out.stat().st_size > 1000
 
 
+def test_scratch_runs_share_their_models_colour(root, tmp_path):
+    from nervenet_jax.plotting import plot_finetune, run_style
+
+    ft = root / "benchmarks" / "results" / "finetune"
+    tables = [ft / f"centipede_4_to_cp6_{m}.json" for m in ("nervenet", "mlp", "treenet")]
+    runs = [ft / f"centipede_4_to_cp6_{m}_scratch" for m in ("mlp", "treenet")]
+    assert plot_finetune(tables, tmp_path / "ft.png", runs).stat().st_size > 1000
+    colours = {"model:mlp": "C5"}
+    assert run_style(runs[0], colours) == ("C5", "CpCentipedeSix mlp, from scratch (1 seed)",
+                                           True)
+    colour, label, dashed = run_style(runs[1], colours)  # no table of its model: a new colour
+    assert colour not in ("C5",) and colours["centipede_4_to_cp6_treenet"] == colour
+    assert label.startswith("CpCentipedeSix treenet, from scratch") and dashed
+
+
 def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     ck = root / "checkpoints" / "nervenet" / "SnakeThree"
     argv = ["transfer", "--from", str(ck), "--to", "SnakeFour", "--episodes", "2",

@@ -199,6 +199,7 @@ def _draw_finetune(ax, tables: list[str | Path], colours: dict[str, str]) -> int
             # one colour per model and pair; the from-scratch baseline dashed in the same colour
             pair = label.rsplit(", ", 1)[0]
             colour = colours.setdefault(pair, f"C{len(colours) % 10}")
+            colours.setdefault(f"model:{table.get('model')}", colour)
             ax.plot(x, y, ls="--" if "scratch" in label else "-", color=colour, label=label)
             if band is not None:  # the spread of the seeds around their mean
                 with np.errstate(all="ignore"):
@@ -206,6 +207,37 @@ def _draw_finetune(ax, tables: list[str | Path], colours: dict[str, str]) -> int
                                     alpha=0.15, lw=0)
             n += 1
     return n
+
+
+def _run_config(run: str | Path) -> dict | None:
+    """A run folder's ``config.json`` (its env and model), or None where it has none."""
+    path = Path(run) / "config.json"
+    if not path.is_file():
+        return None
+    data = json.loads(path.read_text())
+    return data.get("config", data)
+
+
+def run_style(run: str | Path, colours: dict[str, str]) -> tuple[str, str, bool]:
+    """(colour, label, dashed) of a run folder drawn beside fine-tuning tables.
+
+    A folder whose name says ``scratch`` is dashed. Its colour is that of its model's table
+    (``colours`` holds ``model:<name>`` keys from ``_draw_finetune``), else that of the folder
+    named the same without ``scratch``; new keys are added to ``colours``. The label names the
+    run's env and model where its ``config.json`` says them.
+    """
+    name = Path(run).name
+    scratch = "scratch" in name
+    config = _run_config(run)
+    model_key = f"model:{config['model']}" if config else ""
+    key = model_key if model_key in colours else name.replace("_scratch", "").replace(
+        "scratch_", "")
+    colour = colours.setdefault(key, f"C{len(colours) % 10}")
+    n = len(read_metrics(run))
+    seeds = f"({n} seed{'s' * (n > 1)})"
+    label = (f"{config['env']} {config['model']}, {'from scratch' if scratch else 'trained'} "
+             f"{seeds}" if config else f"{name} {seeds}")
+    return colour, label, scratch
 
 
 def plot_finetune(tables: list[str | Path], out: str | Path,
@@ -221,11 +253,9 @@ def plot_finetune(tables: list[str | Path], out: str | Path,
     fig, ax = plt.subplots(figsize=(7, 4.5))
     colours: dict[str, str] = {}
     n = _draw_finetune(ax, tables, colours)
-    for run in runs:  # a run and its "scratch" counterpart share a colour
-        name = Path(run).name
-        key = name.replace("_scratch", "").replace("scratch_", "")
-        colour = colours.setdefault(key, f"C{len(colours) % 10}")
-        _draw_runs(ax, [run], "episode_return", dashed="scratch" in name, colour=colour)
+    for run in runs:
+        colour, label, dashed = run_style(run, colours)
+        _draw_runs(ax, [run], "episode_return", labels=[label], dashed=dashed, colour=colour)
     if not n and not runs:
         raise ValueError("no fine-tuning curves in these tables: run 'nervenet-jax transfer' "
                          "with --finetune-steps N (and --scratch for the baseline)")
