@@ -68,8 +68,9 @@ class TrainConfig:
     matmul_precision: str = "float32"
     # how per-type layers are computed (same values, different speed): gather, select, stack, group
     typed_matmul: str = "gather"
-    # memory layout of the GNN's node states (same values): batch (..., N, H) or node (N, B, H)
-    layout: str = "batch"
+    # memory layout of the GNN's node states (same values): node (N, B, H), the faster on a CPU
+    # and on an H200 (docs/benchmarks.md, session 13), or batch (..., N, H)
+    layout: str = "node"
     # physics
     profile: str = "faithful"
     max_episode_steps: int = 1000
