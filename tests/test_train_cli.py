@@ -269,7 +269,7 @@ def test_scratch_runs_share_their_models_colour(root, tmp_path):
     assert run_style(runs[0], colours) == ("C5", "CpCentipedeSix mlp, from scratch (1 seed)",
                                            True)
     colour, label, dashed = run_style(runs[1], colours)  # no table of its model: a new colour
-    assert colour not in ("C5",) and colours["centipede_4_to_cp6_treenet"] == colour
+    assert colour != "C5" and colours["centipede_4_to_cp6_treenet"] == colour
     assert label.startswith("CpCentipedeSix treenet, from scratch") and dashed
 
 
