@@ -41,7 +41,7 @@ class BenchPlan:
     message_passing: tuple[str, ...] = ("segment",)
     matmul_precision: tuple[str, ...] = ("float32",)
     typed_matmul: str = "gather"
-    layout: str = "node"
+    layout: str = TrainConfig.layout
     reset_pool: int = 0
 
     @classmethod
@@ -82,7 +82,7 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--typed-matmul", default="gather",
                    help="how typed (per node / edge type) layers are computed: gather, select, "
                    "stack, group (TrainConfig.typed_matmul)")
-    p.add_argument("--layout", default="node", choices=["batch", "node"],
+    p.add_argument("--layout", default=TrainConfig.layout, choices=["batch", "node"],
                    help="memory layout of the GNN's node states: batch (..., N, H) or node "
                    "(N, B, H) (TrainConfig.layout)")
     p.add_argument("--reset-pool", type=int, default=0,
