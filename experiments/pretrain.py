@@ -187,6 +187,7 @@ def pack(out: Path, clean: bool = False) -> None:
                   flush=True)
     recs = [json.loads(p.read_text()) for p in sorted((out / "records").glob("*.json"))] \
         if (out / "records").exists() else []
+    out.mkdir(parents=True, exist_ok=True)  # every job may have been skipped (already trained)
     (out / "records.json").write_text(json.dumps(recs, indent=1))
     if clean:  # the device returns at most 8 files: keep only the archive and the records
         shutil.rmtree(runs, ignore_errors=True)
