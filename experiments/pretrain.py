@@ -79,6 +79,12 @@ PLANS = {
     "six-small-6m": [job("CentipedeSix", "nervenet", 6e6, tag="-small", snapshots=True,
                          **dict(SMALL, reset_pool=256, message_passing="dense",
                                 matmul_precision="bf16x3"))],
+    # session 15: the same recipe from scratch on five more seeds (3-7), vmapped, to pick
+    # checkpoints on the own body from more runs than three
+    "six-small-seeds3to7": [job("CentipedeSix", "nervenet", 5e6, seeds=(3, 4, 5, 6, 7),
+                                tag="-small-seeds3to7", snapshots=True,
+                                **dict(SMALL, reset_pool=256, message_passing="dense",
+                                       matmul_precision="bf16x3"))],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

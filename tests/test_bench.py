@@ -43,6 +43,18 @@ def test_multi_seed_record_has_its_wall_ratio(records):
     assert table.count("\n") == 3 and "SnakeThree" in table
 
 
+def test_raw_steps_zero_times_training_alone(tmp_path):
+    plan = bench.BenchPlan(envs=("SnakeThree",), models=("mlp",), profiles=("fast",),
+                           num_envs=(2,), seeds=(1,), unroll_length=4, iterations=1,
+                           raw_steps=0)
+    (rec,) = bench.run(plan, tmp_path)
+    assert rec["raw_env_steps_per_s"] is None and "train_over_raw" not in rec
+    assert rec["train_env_steps_per_s"] > 0 and rec["compile_s"] > 0
+    assert "SnakeThree" in bench.render([rec])
+    with pytest.raises(ValueError, match="measures nothing"):
+        bench.run(bench.BenchPlan(raw_steps=0, skip_train=True), None)
+
+
 def test_gnn_variants_get_their_own_file_names(tmp_path):
     rec = {"device": "NVIDIA H100 80GB HBM3", "env": "CentipedeSix", "model": "nervenet",
            "profile": "fast", "num_envs": 4096, "seeds": 1, "message_passing": "dense",

@@ -141,6 +141,9 @@ def test_evaluation_backends_agree(vmapped):
     np.testing.assert_array_equal(on_c[1], np.asarray(on_mjx[1]))
     with pytest.raises(ValueError, match="backend"):
         evaluate.evaluate(policy, 2, backend="gpu-please")
+    # auto is C MuJoCo on every machine (MJX's per-target compile only pays for huge batches)
+    assert [evaluate.resolve_backend(b) for b in ("auto", "mujoco", "mjx")] == \
+        ["mujoco", "mujoco", "mjx"]
 
 
 def test_cli_train_evaluate_plot(tmp_path, capsys):

@@ -68,7 +68,9 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", default="1", help="comma-separated numbers of vmapped seeds")
     p.add_argument("--unroll-length", type=int, default=32)
     p.add_argument("--iterations", type=int, default=3, help="training iterations timed")
-    p.add_argument("--raw-steps", type=int, default=64, help="env steps timed for raw stepping")
+    p.add_argument("--raw-steps", type=int, default=64,
+                   help="env steps timed for raw stepping (0: training only, no raw-stepping "
+                   "compile)")
     p.add_argument("--skip-train", action="store_true", help="raw env stepping only")
     p.add_argument("--batch-mode", default="auto", choices=["auto", "vmap", "map"])
     p.add_argument("--prop-steps", type=int, default=4,
@@ -223,8 +225,14 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
     for env_name in plan.envs:
         for profile in plan.profiles:
             for n in plan.num_envs:
-                raw = raw_stepping(env_name, profile, n, plan.raw_steps, plan.batch_mode,
-                                   plan.reset_pool)
+                if plan.raw_steps > 0:
+                    raw = raw_stepping(env_name, profile, n, plan.raw_steps, plan.batch_mode,
+                                       plan.reset_pool)
+                elif plan.skip_train:
+                    raise ValueError("--skip-train with --raw-steps 0 measures nothing; give "
+                                     "--raw-steps a positive number of env steps")
+                else:  # training only: large agents, whose every compile is minutes
+                    raw = {"raw_env_steps_per_s": None, "reset_pool": plan.reset_pool}
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
@@ -249,8 +257,9 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                         if s > 1 and (model, mp, prec) in one_seed_wall:
                             tr["wall_ratio_vs_one_seed"] = (tr["train_wall_s"]
                                                             / one_seed_wall[(model, mp, prec)])
-                        tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / \
-                            raw["raw_env_steps_per_s"]
+                        if raw["raw_env_steps_per_s"]:
+                            tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / \
+                                raw["raw_env_steps_per_s"]
                         records.append(_record(device, env_name, model, profile, n, s, raw, tr,
                                                cfg))
                         if out_dir is not None:

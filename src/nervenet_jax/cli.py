@@ -313,7 +313,8 @@ def cmd_transfer(args: argparse.Namespace) -> int:
 def add_backend_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=["auto", "mujoco", "mjx"], default="auto",
                    help="physics of the evaluation: C MuJoCo on the host or MJX (default auto: "
-                   "C MuJoCo on a CPU, MJX on a GPU)")
+                   "C MuJoCo, the faster for up to thousands of episodes on CPU and GPU "
+                   "machines alike)")
 
 
 def build_parser() -> argparse.ArgumentParser:

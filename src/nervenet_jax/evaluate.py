@@ -186,13 +186,17 @@ BACKENDS = ("auto", "mujoco", "mjx")
 
 
 def resolve_backend(backend: str) -> str:
-    """``auto``: C MuJoCo on a CPU (fast there, and the original's own physics), MJX on a GPU."""
+    """``auto``: C MuJoCo on the host, on every machine (the original's own physics).
+
+    Measured (docs/benchmarks.md): 100 ``faithful`` episodes of CentipedeForty take 24.8 s on an
+    H100 machine's 16 host cores and 56 s on a 2-core CPU, while MJX on the H100 had not finished
+    compiling its RK4 program after 535 s; MJX pays a compile per target and policy, which only
+    thousands of episodes repay. Pass ``'mjx'`` for one XLA program on the accelerator.
+    """
     if backend not in BACKENDS:
         raise ValueError(f"unknown evaluation backend {backend!r}; choose one of "
                          f"{list(BACKENDS)}")
-    if backend == "auto":
-        return "mujoco" if jax.default_backend() == "cpu" else "mjx"
-    return backend
+    return "mujoco" if backend == "auto" else backend
 
 
 def evaluate(policy: Policy, episodes: int = 100, deterministic: bool = False, seed: int = 0,
@@ -201,8 +205,8 @@ def evaluate(policy: Policy, episodes: int = 100, deterministic: bool = False, s
     """Average, std and max episode reward, running length and distance over ``episodes``.
 
     ``backend='mjx'`` runs the whole evaluation as one XLA program (fast on a GPU);
-    ``'mujoco'`` steps C MuJoCo on the host in ``threads`` threads (fast on a CPU); ``'auto'``
-    picks by the JAX backend (``resolve_backend``).
+    ``'mujoco'`` steps C MuJoCo on the host in ``threads`` threads; ``'auto'`` is ``'mujoco'``
+    (``resolve_backend`` says why).
     """
     if episodes <= 0:
         raise ValueError(f"episodes must be positive, got {episodes}")
