@@ -284,6 +284,10 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
             "--finetune-num-minibatches", "2", "--finetune-update-epochs", "1",
             "--finetune-max-episode-steps", "20", "--seeds", "0,2", "--scratch"]
     assert main(argv) == 0
+    err = capsys.readouterr().err  # progress lines on stderr, the table on stdout
+    assert "[transfer] zero-shot SnakeFour nervenet seed 2: reward" in err
+    assert "fine-tuning SnakeFour: 2 seed(s) x 2 iterations" in err
+    assert "from scratch SnakeFour: done in" in err
     table = json.loads((tmp_path / "transfer.json").read_text())
     assert table["seeds"] == [0, 2]
     row = next(r for r in table["rows"] if r["scheme"] == "nervenet")

@@ -305,7 +305,9 @@ def cmd_transfer(args: argparse.Namespace) -> int:
                          finetune_steps=args.finetune_steps, out=args.out, seed=args.seed,
                          profile=args.profile, max_steps=args.max_steps, backend=args.backend,
                          finetune_overrides=overrides, scratch=args.scratch,
-                         seeds=_seeds_arg(args.seeds))
+                         seeds=_seeds_arg(args.seeds),
+                         log=lambda line: print(f"[transfer] {line}", file=sys.stderr,
+                                                flush=True))
     print(json.dumps(table, indent=1))
     return 0
 

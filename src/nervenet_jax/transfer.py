@@ -5,7 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +36,8 @@ FINETUNE_FIELDS = ("num_envs", "unroll_length", "num_minibatches", "update_epoch
 def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], target: str,
              scheme: str | None, steps: int, seed: int, out: Path | None,
              overrides: dict[str, Any] | None = None, scratch: bool = False,
-             labels: Sequence[int] | None = None) -> dict[str, Any]:
+             labels: Sequence[int] | None = None,
+             log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Continue PPO on ``target`` from the transferred weights; returns the learning curves.
 
     ``ckpts`` is one checkpoint or several (the pre-trained seeds of one run, ``labels`` their
@@ -44,7 +46,8 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     checkpoint's config (``FINETUNE_FIELDS``); ``scratch`` also trains the same program from
     fresh initialisations (``scratch_curve`` / ``scratch_curves``), the baseline of the paper's
     fine-tuning figures. ``out`` receives the fine-tuned checkpoint and its metrics (one
-    ``seed<k>/`` folder each for several checkpoints).
+    ``seed<k>/`` folder each for several checkpoints). ``log`` receives progress lines: the
+    start, about every tenth of the iterations, and the end of each run.
     """
     ckpts = [ckpts] if isinstance(ckpts, checkpoint.Checkpoint) else list(ckpts)
     labels = list(labels) if labels is not None else list(range(len(ckpts)))
@@ -67,8 +70,20 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     setup = make_setup(cfg)
     n = len(ckpts)
     rows: dict[int, list[dict]] = {k: [] for k in range(n)}
-    train = jax.jit(jax.vmap(make_train(
-        cfg, lambda run, it, m: rows[run].append(dict(m, iteration=it)), setup)))
+    say = log or (lambda _: None)
+    every = max(1, cfg.num_iterations // 10)
+    phase = {"name": "fine-tuning", "t0": time.perf_counter()}
+
+    def on_metrics(run: int, it: int, m: dict) -> None:
+        rows[run].append(dict(m, iteration=it))
+        if run == n - 1 and (it + 1) % every == 0:
+            say(f"{phase['name']} {target}: iteration {it + 1}/{cfg.num_iterations}, "
+                f"{int(m['env_steps'])} steps per seed, mean return "
+                f"{_mean_return(rows, it):.1f}, {time.perf_counter() - phase['t0']:.0f} s")
+
+    train = jax.jit(jax.vmap(make_train(cfg, on_metrics, setup)))
+    say(f"fine-tuning {target}: {n} seed(s) x {cfg.num_iterations} iterations of "
+        f"{cfg.steps_per_iteration} steps (the first one includes the compile)")
     base = jax.random.PRNGKey(seed)
     keys = jnp.stack([base if n == 1 else jax.random.fold_in(base, k) for k in range(n)])
     hyper = Hyper.per_run(cfg, n)
@@ -84,14 +99,24 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
                             seed=label, final_return=result["curves"][k][-1][1])
             (folder / "metrics.jsonl").write_text(
                 "".join(json.dumps(r) + "\n" for r in rows[k]))
+    say(f"fine-tuning {target}: done in {time.perf_counter() - phase['t0']:.0f} s")
     if scratch:  # same shapes, so the compiled program is reused
         for r in rows.values():
             r.clear()
+        phase.update(name="from scratch", t0=time.perf_counter())
         fresh = stack_inits([(setup.network.init(jax.random.fold_in(keys[k], 1)),
                               init_stats(setup.padded.observation_size)) for k in range(n)])
         jax.block_until_ready(train(keys, hyper, fresh)[0].params)
         result.update(_curves(rows, labels, "scratch_"))
+        say(f"from scratch {target}: done in {time.perf_counter() - phase['t0']:.0f} s")
     return result
+
+
+def _mean_return(rows: dict[int, list[dict]], it: int) -> float:
+    """The seeds' mean episode return at iteration ``it`` (NaN when no episode ended)."""
+    vals = [r[it]["episode_return"] for r in rows.values() if len(r) > it]
+    vals = [v for v in vals if not math.isnan(v)]
+    return float(np.mean(vals)) if vals else math.nan
 
 
 def _curve(rows: list[dict]) -> list[tuple[float, float | None]]:
@@ -138,13 +163,16 @@ def run(source: str, targets: Sequence[str], models: str | None = None, episodes
         finetune_steps: int = 0, out: str | None = None, seed: int = 0,
         profile: str = "faithful", max_steps: int = 1000, backend: str = "auto",
         finetune_overrides: dict[str, Any] | None = None,
-        scratch: bool = False, seeds: str | Sequence[int] | None = None) -> dict[str, Any]:
+        scratch: bool = False, seeds: str | Sequence[int] | None = None,
+        log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Zero-shot rows (and fine-tuning curves) from checkpoint ``source`` to each target.
 
     ``seeds`` (``'all'`` or a list) takes those pre-trained seeds of the run directory
     ``source`` instead of its best checkpoint: zero-shot numbers are then means over them (each
-    seed's under ``per_seed``), and they are fine-tuned together, vmapped.
+    seed's under ``per_seed``), and they are fine-tuned together, vmapped. ``log`` receives a
+    progress line per evaluation and during each fine-tuning run.
     """
+    say = log or (lambda _: None)
     ckpts, labels = load_sources(source, seeds)
     model = ckpts[0].config.model
     schemes: list[str | None]
@@ -157,13 +185,19 @@ def run(source: str, targets: Sequence[str], models: str | None = None, episodes
                              "rows": []}
     for target in targets:
         for scheme in schemes:
-            shots = [zero_shot(c, target, scheme, episodes, seed, profile, max_steps, backend)
-                     for c in ckpts]
+            shots = []
+            for c, label in zip(ckpts, labels, strict=True):
+                t0 = time.perf_counter()
+                shots.append(zero_shot(c, target, scheme, episodes, seed, profile, max_steps,
+                                       backend))
+                say(f"zero-shot {target} {scheme or model} seed {label}: reward "
+                    f"{shots[-1]['reward_mean']:.1f} over {episodes} episodes on "
+                    f"{shots[-1]['backend']}, {time.perf_counter() - t0:.1f} s")
             row = {"target": target, "scheme": scheme or model, **_mean_row(shots, labels)}
             if finetune_steps > 0:
                 sub = Path(out) / f"finetune-{target}-{scheme or model}" if out else None
                 row["finetune"] = finetune(ckpts, target, scheme, finetune_steps, seed, sub,
-                                           finetune_overrides, scratch, labels)
+                                           finetune_overrides, scratch, labels, log)
             table["rows"].append(row)
         rand = evaluate.evaluate(evaluate.random_policy(target, profile, max_steps), episodes,
                                  seed=seed, backend=backend)
