@@ -194,6 +194,7 @@ def write_block(results_md: Path, family: str, block: str, tag: str = "zero-shot
         text = text[:text.index(start)] + block + text[text.index(end) + len(end):]
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
+    results_md.parent.mkdir(parents=True, exist_ok=True)  # a fresh --docs folder
     results_md.write_text(text)
 
 

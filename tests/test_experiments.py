@@ -79,6 +79,15 @@ def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     assert len(calls) == 3
 
 
+def test_zero_shot_block_goes_into_a_fresh_docs_folder(tmp_path):
+    zero_shot = _script("zero_shot")
+    md = tmp_path / "new" / "results.md"
+    zero_shot.write_block(md, "snake", "<!-- zero-shot:snake -->\nA\n<!-- /zero-shot:snake -->")
+    zero_shot.write_block(md, "snake", "<!-- zero-shot:snake -->\nB\n<!-- /zero-shot:snake -->")
+    text = md.read_text()
+    assert text.startswith("# Results") and "B" in text and "\nA\n" not in text
+
+
 def test_profile_update_times_a_tiny_update(tmp_path):
     """``profile_update.profile`` compiles and runs the real forward pass and PPO update."""
     from nervenet_jax.train import TrainConfig
