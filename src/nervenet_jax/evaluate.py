@@ -204,7 +204,8 @@ def evaluate(policy: Policy, episodes: int = 100, deterministic: bool = False, s
              threads: int | None = None) -> dict[str, float]:
     """Average, std and max episode reward, running length and distance over ``episodes``.
 
-    ``backend='mjx'`` runs the whole evaluation as one XLA program (fast on a GPU);
+    ``backend='mjx'`` runs the whole evaluation as one XLA program on the accelerator (its
+    compile repays only for thousands of episodes);
     ``'mujoco'`` steps C MuJoCo on the host in ``threads`` threads; ``'auto'`` is ``'mujoco'``
     (``resolve_backend`` says why).
     """
