@@ -146,6 +146,58 @@ def test_node_major_layout_agrees(model, spec):
         models.make_network(model, pg, spec._replace(layout="nodes"))
 
 
+def test_split_weight_gradient_agrees_with_the_plain_one():
+    """weight_grad='split' (chunked weight-gradient reduction) gives autodiff's gradients,
+    for plain and per-node (node-major) weights, under vmap, and chunks that tile the rows."""
+    from nervenet_jax.models.layers import matmul, split_chunks
+
+    assert split_chunks(100) == 1 and split_chunks(1024) == 4
+    for rows, batch in ((557_056, 17), (131_072, 1), (1000, 3), (997, 1)):
+        c = split_chunks(rows, batch)
+        assert rows % c == 0 and 1 <= c <= max(1, 256 // batch)
+    k = jax.random.split(jax.random.PRNGKey(3), 4)
+    cases = [(jax.random.normal(k[0], (4, 256, 8)), jax.random.normal(k[1], (8, 5))),
+             (jax.random.normal(k[2], (3, 2, 512, 8)), jax.random.normal(k[3], (3, 8, 5)))]
+    for x, w in cases:
+        def loss(x, w, wg):
+            return jnp.sum(jnp.sin(matmul(x, w, weight_grad=wg)))
+
+        ref = jax.grad(loss, argnums=(0, 1))(x, w, "dot")
+        got = jax.grad(loss, argnums=(0, 1))(x, w, "split")
+        for a, b in zip(got, ref, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+        seeds = jax.vmap(jax.grad(loss, argnums=1), in_axes=(None, 0, None))
+        ws = jnp.stack([w, 2 * w])
+        np.testing.assert_allclose(seeds(x, ws, "split"), seeds(x, ws, "dot"), rtol=1e-4,
+                                   atol=1e-4)
+    with pytest.raises(ValueError, match="weight_grad"):
+        matmul(x, w, weight_grad="splitk")
+
+
+@pytest.mark.parametrize("model,spec", [
+    ("nervenet", models.GNNSpec(prop_steps=2, message_passing="dense", layout="node")),
+    ("nervenet", models.GNNSpec(prop_steps=1, layout="node", value="gnn")),
+    ("treenet", models.GNNSpec(prop_steps=1, message_passing="dense")),
+    ("mlp", models.GNNSpec()),
+])
+def test_split_weight_gradient_trains_the_same_network(model, spec):
+    pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
+    net = models.make_network(model, pg, spec)
+    split = models.make_network(model, pg, spec._replace(weight_grad="split"))
+    params = net.init(jax.random.PRNGKey(0))
+    obs = jax.random.normal(jax.random.PRNGKey(2), (128, 4, pg.observation_size))  # 512 rows
+
+    def loss(p, network):
+        mean, log_std, value = network.apply(p, obs)
+        return jnp.sum(jnp.tanh(mean)) + jnp.sum(value ** 2) * 1e-2 + jnp.sum(log_std)
+
+    ref, got = jax.grad(loss)(params, net), jax.grad(loss)(params, split)
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
+        np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-4)
+    with pytest.raises(ValueError, match="weight gradient"):
+        models.make_network(model, pg, spec._replace(weight_grad="splitk"))
+
+
 def test_matmul_precision_names():
     from nervenet_jax.models.layers import dot_precision
 

@@ -286,8 +286,8 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     assert main(argv) == 0
     err = capsys.readouterr().err  # progress lines on stderr, the table on stdout
     assert "[transfer] zero-shot SnakeFour nervenet seed 2: reward" in err
-    assert "fine-tuning SnakeFour: 2 seed(s) x 2 iterations" in err
-    assert "from scratch SnakeFour: done in" in err
+    assert "fine-tuning and from scratch SnakeFour: 4 run(s) x 2 iterations" in err
+    assert "fine-tuning and from scratch SnakeFour: done in" in err
     table = json.loads((tmp_path / "transfer.json").read_text())
     assert table["seeds"] == [0, 2]
     row = next(r for r in table["rows"] if r["scheme"] == "nervenet")
@@ -357,3 +357,20 @@ def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["env"] == "CentipedeEight" and res["episodes"] == 2
     assert np.isfinite(res["reward_mean"]) and 1 <= res["length_mean"] <= 10
+
+
+def test_plot_reads_gzipped_metrics(tmp_path):
+    """Committed run records keep large metrics gzipped; they read as the plain ones do."""
+    import gzip
+
+    from nervenet_jax.plotting import read_metrics
+
+    rows = [{"env_steps": 128 * (i + 1), "episode_return": float(i)} for i in range(3)]
+    text = "".join(json.dumps(r) + "\n" for r in rows)
+    for name, data in (("plain", text.encode()), ("packed", gzip.compress(text.encode()))):
+        (tmp_path / name / "seed0").mkdir(parents=True)
+        suffix = ".gz" if name == "packed" else ""
+        (tmp_path / name / "seed0" / f"metrics.jsonl{suffix}").write_bytes(data)
+    assert read_metrics(tmp_path / "packed") == read_metrics(tmp_path / "plain") == {"seed0": rows}
+    with pytest.raises(ValueError, match="no metrics"):
+        read_metrics(tmp_path)

@@ -42,6 +42,7 @@ class BenchPlan:
     matmul_precision: tuple[str, ...] = ("float32",)
     typed_matmul: str = "gather"
     layout: str = TrainConfig.layout
+    weight_grad: tuple[str, ...] = (TrainConfig.weight_grad,)
     reset_pool: int = 0
 
     @classmethod
@@ -57,7 +58,7 @@ class BenchPlan:
                    message_passing=split(args.message_passing),
                    matmul_precision=split(args.matmul_precision),
                    typed_matmul=args.typed_matmul, layout=args.layout,
-                   reset_pool=args.reset_pool)
+                   weight_grad=split(args.weight_grad), reset_pool=args.reset_pool)
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -87,6 +88,10 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--layout", default=TrainConfig.layout, choices=["batch", "node"],
                    help="memory layout of the GNN's node states: batch (..., N, H) or node "
                    "(N, B, H) (TrainConfig.layout)")
+    p.add_argument("--weight-grad", default=TrainConfig.weight_grad,
+                   help="comma-separated ways to compute matmul weight gradients: dot (one "
+                   "matmul over the batch), split (chunks of rows, then a sum) "
+                   "(TrainConfig.weight_grad)")
     p.add_argument("--reset-pool", type=int, default=0,
                    help="restart finished episodes from a pool of this many initial states "
                    "(TrainConfig.reset_pool; 0: fresh resets)")
@@ -236,11 +241,11 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
-                one_seed_wall: dict[tuple[str, str, str], float] = {}
-                variants = [(m, mp, prec) for m in models
+                one_seed_wall: dict[tuple[str, str, str, str], float] = {}
+                variants = [(m, mp, prec, wg) for m in models
                             for mp in (plan.message_passing if m != "mlp" else ("segment",))
-                            for prec in plan.matmul_precision]
-                for model, mp, prec in variants:
+                            for prec in plan.matmul_precision for wg in plan.weight_grad]
+                for model, mp, prec, wg in variants:
                     for s in plan.seeds:
                         cfg = TrainConfig(env=env_name, model=model, num_envs=n,
                                           unroll_length=plan.unroll_length,
@@ -250,13 +255,14 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                                           prop_steps=plan.prop_steps, message_passing=mp,
                                           matmul_precision=prec,
                                           typed_matmul=plan.typed_matmul,
-                                          layout=plan.layout, reset_pool=plan.reset_pool)
+                                          layout=plan.layout, weight_grad=wg,
+                                          reset_pool=plan.reset_pool)
                         tr = training(cfg, s)
                         if s == 1:
-                            one_seed_wall[(model, mp, prec)] = tr["train_wall_s"]
-                        if s > 1 and (model, mp, prec) in one_seed_wall:
-                            tr["wall_ratio_vs_one_seed"] = (tr["train_wall_s"]
-                                                            / one_seed_wall[(model, mp, prec)])
+                            one_seed_wall[(model, mp, prec, wg)] = tr["train_wall_s"]
+                        if s > 1 and (model, mp, prec, wg) in one_seed_wall:
+                            tr["wall_ratio_vs_one_seed"] = (
+                                tr["train_wall_s"] / one_seed_wall[(model, mp, prec, wg)])
                         if raw["raw_env_steps_per_s"]:
                             tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / \
                                 raw["raw_env_steps_per_s"]
@@ -284,6 +290,8 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
             rec["message_passing"] = cfg.message_passing
             rec["typed_matmul"] = cfg.typed_matmul
             rec["layout"] = cfg.layout
+        if cfg.weight_grad != "dot":
+            rec["weight_grad"] = cfg.weight_grad
     return rec
 
 
@@ -300,6 +308,8 @@ def variant(record: dict) -> str:
         parts.append(record["typed_matmul"])
     if record.get("layout", "batch") != "batch":
         parts.append(record["layout"])
+    if record.get("weight_grad", "dot") != "dot":
+        parts.append(f"wgrad_{record['weight_grad']}")
     if record.get("reset_pool"):
         parts.append(f"pool{record['reset_pool']}")
     return "_".join(parts)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import warnings
@@ -82,15 +83,21 @@ def plot_graph(g: AgentGraph, out: str | Path) -> Path:
 
 
 def read_metrics(run: str | Path) -> dict[str, list[dict]]:
-    """Per-seed metric records of a run directory (``seed*/metrics.jsonl``)."""
+    """Per-seed metric records of a run directory (``seed*/metrics.jsonl``, or the same
+    gzipped, ``metrics.jsonl.gz``, as the committed records keep them)."""
     run = Path(run)
-    files = sorted(run.glob("seed*/metrics.jsonl")) or sorted(run.glob("metrics.jsonl"))
+    files = []
+    for name in ("metrics.jsonl", "metrics.jsonl.gz"):
+        files = sorted(run.glob(f"seed*/{name}")) or sorted(run.glob(name))
+        if files:
+            break
     if not files:
         raise ValueError(f"no metrics found in {run} (expected seed*/metrics.jsonl, as written "
-                         "by 'nervenet-jax train')")
+                         "by 'nervenet-jax train', or metrics.jsonl.gz)")
     out = {}
     for f in files:
-        rows = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+        text = gzip.decompress(f.read_bytes()).decode() if f.suffix == ".gz" else f.read_text()
+        rows = [json.loads(line) for line in text.splitlines() if line.strip()]
         out[f.parent.name if f.parent != run else "seed0"] = rows
     return out
 

@@ -71,6 +71,9 @@ class TrainConfig:
     # memory layout of the GNN's node states (same values): node (N, B, H), the faster on a CPU
     # and on an H200 (docs/benchmarks.md, session 13), or batch (..., N, H)
     layout: str = "node"
+    # how each matmul's weight gradient is computed (same values): dot (one matmul over the
+    # whole batch, as autodiff writes it) or split (chunks of rows, then a sum: split-K)
+    weight_grad: str = "dot"
     # physics
     profile: str = "faithful"
     max_episode_steps: int = 1000
@@ -158,6 +161,9 @@ class TrainConfig:
         if self.layout not in models.LAYOUTS:
             raise ValueError(f"unknown layout {self.layout!r}; choose one of "
                              f"{list(models.LAYOUTS)}")
+        if self.weight_grad not in models.WEIGHT_GRADS:
+            raise ValueError(f"unknown weight_grad {self.weight_grad!r}; choose one of "
+                             f"{list(models.WEIGHT_GRADS)}")
         if self.model in ("nervenet", "treenet"):
             models.check_spec(self.gnn_spec())
 

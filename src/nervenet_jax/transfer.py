@@ -43,11 +43,13 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     ``ckpts`` is one checkpoint or several (the pre-trained seeds of one run, ``labels`` their
     seed numbers), fine-tuned together in one vmapped program: ``curve`` is the mean return over
     them per iteration, ``curves`` each one's. ``overrides`` changes training fields of the
-    checkpoint's config (``FINETUNE_FIELDS``); ``scratch`` also trains the same program from
-    fresh initialisations (``scratch_curve`` / ``scratch_curves``), the baseline of the paper's
-    fine-tuning figures. ``out`` receives the fine-tuned checkpoint and its metrics (one
-    ``seed<k>/`` folder each for several checkpoints). ``log`` receives progress lines: the
-    start, about every tenth of the iterations, and the end of each run.
+    checkpoint's config (``FINETUNE_FIELDS``); ``scratch`` also trains as many fresh
+    initialisations on the same environment keys (``scratch_curve`` / ``scratch_curves``), the
+    baseline of the paper's fine-tuning figures, as further runs of the same vmapped program
+    (one run over twice the batch instead of two runs one after the other). ``out`` receives
+    the fine-tuned checkpoint and its metrics (one ``seed<k>/`` folder each for several
+    checkpoints). ``log`` receives progress lines: the
+    start, about every tenth of the iterations, and the end.
     """
     ckpts = [ckpts] if isinstance(ckpts, checkpoint.Checkpoint) else list(ckpts)
     labels = list(labels) if labels is not None else list(range(len(ckpts)))
@@ -69,26 +71,40 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
                 for c in ckpts]
     setup = make_setup(cfg)
     n = len(ckpts)
-    rows: dict[int, list[dict]] = {k: [] for k in range(n)}
+    runs = 2 * n if scratch else n  # the from-scratch runs ride in the same vmapped program
+    rows: dict[int, list[dict]] = {k: [] for k in range(runs)}
     say = log or (lambda _: None)
     every = max(1, cfg.num_iterations // 10)
-    phase = {"name": "fine-tuning", "t0": time.perf_counter()}
+    t0 = time.perf_counter()
+    what = "fine-tuning and from scratch" if scratch else "fine-tuning"
 
     def on_metrics(run: int, it: int, m: dict) -> None:
         rows[run].append(dict(m, iteration=it))
-        if run == n - 1 and (it + 1) % every == 0:
-            say(f"{phase['name']} {target}: iteration {it + 1}/{cfg.num_iterations}, "
-                f"{int(m['env_steps'])} steps per seed, mean return "
-                f"{_mean_return(rows, it):.1f}, {time.perf_counter() - phase['t0']:.0f} s")
+        if run == runs - 1 and (it + 1) % every == 0:
+            tuned = {k: rows[k] for k in range(n)}
+            line = (f"{what} {target}: iteration {it + 1}/{cfg.num_iterations}, "
+                    f"{int(m['env_steps'])} steps per run, mean return "
+                    f"{_mean_return(tuned, it):.1f}")
+            if scratch:
+                fresh = {k: rows[k] for k in range(n, runs)}
+                line += f" (from scratch {_mean_return(fresh, it):.1f})"
+            say(f"{line}, {time.perf_counter() - t0:.0f} s")
 
     train = jax.jit(jax.vmap(make_train(cfg, on_metrics, setup)))
-    say(f"fine-tuning {target}: {n} seed(s) x {cfg.num_iterations} iterations of "
-        f"{cfg.steps_per_iteration} steps (the first one includes the compile)")
+    say(f"{what} {target}: {runs} run(s) x {cfg.num_iterations} iterations of "
+        f"{cfg.steps_per_iteration} steps, vmapped (the first one includes the compile)")
     base = jax.random.PRNGKey(seed)
     keys = jnp.stack([base if n == 1 else jax.random.fold_in(base, k) for k in range(n)])
-    hyper = Hyper.per_run(cfg, n)
-    state, _ = train(keys, hyper, stack_inits([(p.params, p.obs_stats) for p in policies]))
+    inits = [(p.params, p.obs_stats) for p in policies]
+    if scratch:  # fresh initialisations, trained on the same environment keys
+        inits += [(setup.network.init(jax.random.fold_in(keys[k], 1)),
+                   init_stats(setup.padded.observation_size)) for k in range(n)]
+        keys = jnp.concatenate([keys, keys])
+    state, _ = train(keys, Hyper.per_run(cfg, runs), stack_inits(inits))
+    jax.block_until_ready(state.params)
     result = _curves(rows, labels, "")
+    if scratch:
+        result.update(_curves({k: rows[n + k] for k in range(n)}, labels, "scratch_"))
     if out is not None:
         graph = setup.graph.to_dict()
         for k, label in enumerate(labels):
@@ -99,16 +115,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
                             seed=label, final_return=result["curves"][k][-1][1])
             (folder / "metrics.jsonl").write_text(
                 "".join(json.dumps(r) + "\n" for r in rows[k]))
-    say(f"fine-tuning {target}: done in {time.perf_counter() - phase['t0']:.0f} s")
-    if scratch:  # same shapes, so the compiled program is reused
-        for r in rows.values():
-            r.clear()
-        phase.update(name="from scratch", t0=time.perf_counter())
-        fresh = stack_inits([(setup.network.init(jax.random.fold_in(keys[k], 1)),
-                              init_stats(setup.padded.observation_size)) for k in range(n)])
-        jax.block_until_ready(train(keys, hyper, fresh)[0].params)
-        result.update(_curves(rows, labels, "scratch_"))
-        say(f"from scratch {target}: done in {time.perf_counter() - phase['t0']:.0f} s")
+    say(f"{what} {target}: done in {time.perf_counter() - t0:.0f} s")
     return result
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import jax
@@ -30,6 +31,12 @@ PRECISION = MATMUL_PRECISIONS["float32"]
 # matmul against the stacked weights; "group" runs one plain matmul per type over the rows of
 # that type (the type ids are the graph's constants) and puts the rows back in order.
 TYPED_MATMULS = ("gather", "select", "stack", "group")
+# How a matmul's weight gradient is computed. "dot": as autodiff writes it, one matmul that
+# contracts over every row of the batch (tens of thousands to millions of rows against a
+# 64 x 64 output: a few output tiles, so a GPU runs it on a handful of its cores); "split":
+# the rows cut into equal chunks, one batched matmul over the chunks, then a sum of the
+# partial gradients (the split-K of GEMM libraries, done by hand). Same values up to rounding.
+WEIGHT_GRADS = ("dot", "split")
 
 
 def dot_precision(name: str) -> str:
@@ -60,17 +67,80 @@ def dense_init(key: jax.Array, n_in: int, n_out: int, scale: float = 1.0,
             "b": jnp.zeros((types, n_out))}
 
 
-def dense(p: Params, x: jax.Array, precision: str = PRECISION) -> jax.Array:
-    return jnp.matmul(x, p["w"], precision=precision) + p["b"]
+def _matmul(x: jax.Array, w: jax.Array, precision: str) -> jax.Array:
+    """``x @ w`` for ``w: (in, out)``; for ``w: (N, in, out)``, ``x[n] @ w[n]`` over the
+    leading axis of ``x: (N, ..., in)``."""
+    if w.ndim == 2:
+        return jnp.matmul(x, w, precision=precision)
+    return jnp.einsum("n...i,nio->n...o", x, w, precision=precision)
+
+
+def split_chunks(rows: int, batch: int = 1, total: int = 256, min_rows: int = 256) -> int:
+    """How many equal chunks a weight gradient over ``rows`` rows is cut into: about
+    ``total // batch`` (``batch`` weight matrices computed side by side), each of at least
+    ``min_rows`` rows, and a divisor of ``rows`` (1 for small batches)."""
+    c = max(1, min(total // max(batch, 1), rows // min_rows))
+    while rows % c:
+        c -= 1
+    return c
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def split_matmul(x: jax.Array, w: jax.Array, precision: str = PRECISION) -> jax.Array:
+    """``_matmul(x, w)`` whose weight gradient is a chunked (split-K) reduction over the rows."""
+    return _matmul(x, w, precision)
+
+
+def _split_fwd(x: jax.Array, w: jax.Array, precision: str):
+    return _matmul(x, w, precision), (x, w)
+
+
+def _split_bwd(precision: str, res: tuple[jax.Array, jax.Array], g: jax.Array):
+    x, w = res
+    dx = _matmul(g, jnp.swapaxes(w, -1, -2), precision)
+    lead = w.shape[:-2]  # () or (N,)
+    xr = x.reshape(lead + (-1, x.shape[-1]))
+    gr = g.reshape(lead + (-1, g.shape[-1]))
+    rows = xr.shape[-2]
+    c = split_chunks(rows, int(np.prod(lead, dtype=int)))
+    xr = xr.reshape(lead + (c, rows // c, xr.shape[-1]))
+    gr = gr.reshape(lead + (c, rows // c, gr.shape[-1]))
+    partial = jnp.einsum("...cri,...cro->...cio", xr, gr, precision=precision)
+    # the barrier keeps XLA from folding the sum back into the matmul's contraction
+    dw = jnp.sum(jax.lax.optimization_barrier(partial), axis=-3)
+    return dx, dw.astype(w.dtype)
+
+
+split_matmul.defvjp(_split_fwd, _split_bwd)
+
+
+def matmul(x: jax.Array, w: jax.Array, precision: str = PRECISION,
+           weight_grad: str = "dot") -> jax.Array:
+    """``x @ w`` (``w: (in, out)``) or, for ``w: (N, in, out)``, ``x[n] @ w[n]`` over the
+    leading axis of ``x``, with the weight gradient computed as ``weight_grad`` says (one of
+    ``WEIGHT_GRADS``)."""
+    if weight_grad == "split":
+        return split_matmul(x, w, precision)
+    if weight_grad != "dot":
+        raise ValueError(f"unknown weight_grad {weight_grad!r}; choose one of "
+                         f"{list(WEIGHT_GRADS)}")
+    return _matmul(x, w, precision)
+
+
+def dense(p: Params, x: jax.Array, precision: str = PRECISION,
+          weight_grad: str = "dot") -> jax.Array:
+    return matmul(x, p["w"], precision, weight_grad) + p["b"]
 
 
 def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array, precision: str = PRECISION,
-                impl: str = "gather", node_axis: int = -2) -> jax.Array:
+                impl: str = "gather", node_axis: int = -2, weight_grad: str = "dot"
+                ) -> jax.Array:
     """Per-row weights: ``x[n] @ w[type_ids[n]]`` for typed weights ``w: (T, in, out)``.
 
     The rows ``n`` are ``x``'s axis ``node_axis``: -2 (``(..., N, in)``, batch-major) or 0
     (``(N, ..., in)``, node-major, where each row's matmul needs no transpose). ``impl`` is one
-    of ``TYPED_MATMULS``.
+    of ``TYPED_MATMULS``; ``weight_grad`` applies to the node-major ``gather`` (the one whose
+    weight gradient is a plain reduction over the batch).
     """
     if node_axis not in (0, -2):
         raise ValueError(f"node_axis must be 0 or -2, got {node_axis}")
@@ -81,8 +151,9 @@ def typed_dense(p: Params, x: jax.Array, type_ids: jax.Array, precision: str = P
     if node_axis == 0:
         b = b.reshape(b.shape[:1] + (1,) * (x.ndim - 2) + b.shape[1:])
     if impl == "gather":
-        spec = "n...i,nio->n...o" if node_axis == 0 else "...ni,nio->...no"
-        return jnp.einsum(spec, x, w[type_ids], precision=precision) + b
+        if node_axis == 0:
+            return matmul(x, w[type_ids], precision, weight_grad) + b
+        return jnp.einsum("...ni,nio->...no", x, w[type_ids], precision=precision) + b
     if impl == "group":
         return _grouped_matmul(x, w, type_ids, precision, node_axis) + b
     types, n_in, n_out = w.shape
@@ -123,11 +194,11 @@ def mlp_init(key: jax.Array, sizes: list[int], out_scale: float = 1.0,
 
 def mlp(layers: list[Params], x: jax.Array, act: Activation = jnp.tanh,
         type_ids: jax.Array | None = None, precision: str = PRECISION,
-        impl: str = "gather", node_axis: int = -2) -> jax.Array:
+        impl: str = "gather", node_axis: int = -2, weight_grad: str = "dot") -> jax.Array:
     """Hidden layers with ``act``, linear last layer (typed layers when ``type_ids`` is given)."""
     for i, p in enumerate(layers):
-        x = dense(p, x, precision) if type_ids is None else \
-            typed_dense(p, x, type_ids, precision, impl, node_axis)
+        x = dense(p, x, precision, weight_grad) if type_ids is None else \
+            typed_dense(p, x, type_ids, precision, impl, node_axis, weight_grad)
         if i < len(layers) - 1:
             x = act(x)
     return x
@@ -140,11 +211,11 @@ def gru_init(key: jax.Array, n_in: int, hidden: int, types: int) -> Params:
 
 
 def typed_gru(p: Params, x: jax.Array, h: jax.Array, type_ids: jax.Array,
-              precision: str = PRECISION, impl: str = "gather", node_axis: int = -2
-              ) -> jax.Array:
+              precision: str = PRECISION, impl: str = "gather", node_axis: int = -2,
+              weight_grad: str = "dot") -> jax.Array:
     """A GRU cell with one set of weights per node type; input ``x``, state ``h``."""
-    gx = typed_dense(p["x"], x, type_ids, precision, impl, node_axis)
-    gh = typed_dense(p["h"], h, type_ids, precision, impl, node_axis)
+    gx = typed_dense(p["x"], x, type_ids, precision, impl, node_axis, weight_grad)
+    gh = typed_dense(p["h"], h, type_ids, precision, impl, node_axis, weight_grad)
     xr, xz, xn = jnp.split(gx, 3, axis=-1)
     hr, hz, hn = jnp.split(gh, 3, axis=-1)
     r = jax.nn.sigmoid(xr + hr)

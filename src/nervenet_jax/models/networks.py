@@ -19,10 +19,12 @@ from nervenet_jax.graph import EDGE_TYPES, NODE_TYPES, SUPER_KIND, PaddedGraph
 from nervenet_jax.models.layers import (
     MATMUL_PRECISIONS,
     TYPED_MATMULS,
+    WEIGHT_GRADS,
     Params,
     dense_init,
     dot_precision,
     gru_init,
+    matmul,
     mlp,
     mlp_init,
     typed_dense,
@@ -66,6 +68,7 @@ class GNNSpec(NamedTuple):
     matmul_precision: str = "float32"  # one of layers.MATMUL_PRECISIONS, for every model
     typed_matmul: str = "gather"  # one of layers.TYPED_MATMULS
     layout: str = "batch"  # one of LAYOUTS
+    weight_grad: str = "dot"  # one of layers.WEIGHT_GRADS, for every model
 
 
 def _check(value: str, allowed: tuple[str, ...], what: str) -> None:
@@ -83,6 +86,7 @@ def check_spec(spec: GNNSpec) -> None:
     _check(spec.matmul_precision, tuple(MATMUL_PRECISIONS), "matmul precision")
     _check(spec.typed_matmul, TYPED_MATMULS, "typed matmul")
     _check(spec.layout, LAYOUTS, "layout")
+    _check(spec.weight_grad, WEIGHT_GRADS, "weight gradient")
     if spec.hidden <= spec.kind_embed:
         raise ValueError(f"hidden ({spec.hidden}) must exceed kind_embed ({spec.kind_embed})")
     if spec.prop_steps < 0:
@@ -114,7 +118,7 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.
     ``(..., N, H)`` ("batch") or ``(N, B, H)`` ("node", the leading axes of ``obs`` flattened
     into ``B``)."""
     prec = dot_precision(spec.matmul_precision)
-    ax, impl = _node_axis(spec), spec.typed_matmul
+    ax, impl, wg = _node_axis(spec), spec.typed_matmul, spec.weight_grad
     if spec.layout == "node":
         x = jnp.moveaxis(obs.reshape(-1, obs.shape[-1])[:, g.obs_index], 1, 0)  # (N, B, k)
         x = x * g.obs_mask[:, None, :]
@@ -123,7 +127,7 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.
         x = obs[..., g.obs_index] * g.obs_mask
         col = (slice(None), None)
     node_mask = g.node_mask.astype(obs.dtype)[col]
-    e = jnp.tanh(typed_dense(p["input"], x, g.node_type, prec, impl, ax))
+    e = jnp.tanh(typed_dense(p["input"], x, g.node_type, prec, impl, ax, wg))
     kind = p["kind_embed"][g.node_kind][col[:-1]]
     h0 = jnp.concatenate([e, jnp.broadcast_to(kind, e.shape[:-1] + kind.shape[-1:])], -1)
     h0 = h0 * node_mask
@@ -132,10 +136,10 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.
     def propagate(h: jax.Array, _: None) -> tuple[jax.Array, None]:
         agg = aggregate(p["message"], h)
         if spec.update == "gru":
-            new = typed_gru(p["update"], agg, h, g.node_type, prec, impl, ax)
+            new = typed_gru(p["update"], agg, h, g.node_type, prec, impl, ax, wg)
         else:
             new = jnp.tanh(typed_dense(p["update"], jnp.concatenate([agg, h], -1), g.node_type,
-                                       prec, impl, ax))
+                                       prec, impl, ax, wg))
         return new * node_mask, None
 
     h, _ = jax.lax.scan(propagate, h0, None, length=spec.prop_steps)
@@ -162,7 +166,7 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
             w, b = p["w"][present], p["b"][present]
             if node_major:  # per edge type: messages (S, B, K), then one (R, S) @ (S, B*K) GEMM
                 agg = sum(jnp.einsum("rs,s...k->r...k", adjacency[t],
-                                     jnp.tanh(jnp.matmul(h, w[t], precision=prec) + b[t]),
+                                     jnp.tanh(matmul(h, w[t], prec, spec.weight_grad) + b[t]),
                                      precision=prec) for t in range(len(present)))
             else:
                 msgs = jnp.tanh(jnp.einsum("...nh,thk->...tnk", h, w, precision=prec)
@@ -174,7 +178,8 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
 
     def segment_agg(p: Params, h: jax.Array) -> jax.Array:
         if node_major:
-            msgs = jnp.tanh(typed_dense(p, h[g.senders], g.edge_type, prec, spec.typed_matmul, 0))
+            msgs = jnp.tanh(typed_dense(p, h[g.senders], g.edge_type, prec, spec.typed_matmul, 0,
+                                        spec.weight_grad))
         else:
             msgs = jnp.tanh(typed_dense(p, h[..., g.senders, :], g.edge_type, prec,
                                         spec.typed_matmul))  # (..., E, H)
@@ -214,7 +219,9 @@ def make_network(model: str, graph: PaddedGraph, spec: GNNSpec = GNNSpec(),
     if graph.node_mask.ndim != 1:
         raise ValueError("make_network takes one (unbatched) PaddedGraph; use graph.index(i)")
     if model == "mlp":
-        return _mlp_network(graph, mlp_hidden, dot_precision(spec.matmul_precision))
+        _check(spec.weight_grad, WEIGHT_GRADS, "weight gradient")
+        return _mlp_network(graph, mlp_hidden, dot_precision(spec.matmul_precision),
+                            spec.weight_grad)
     if model == "random":
         return _random_network(graph)
     check_spec(spec)
@@ -238,12 +245,13 @@ def _value_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
 def _value_apply(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array,
                  spec: GNNSpec) -> jax.Array:
     """The value of ``obs``; ``h`` are the policy's node states in ``spec.layout``."""
-    prec = dot_precision(spec.matmul_precision)
+    prec, wg = dot_precision(spec.matmul_precision), spec.weight_grad
     if spec.value == "mlp":
-        return mlp(p["mlp"], obs, precision=prec)[..., 0]
+        return mlp(p["mlp"], obs, precision=prec, weight_grad=wg)[..., 0]
     if spec.value == "gnn":
         h = gnn_states(p["gnn"], g, obs, spec)
-    return mlp(p["head"], _pooled(h, g, spec, obs.shape[:-1]), precision=prec)[..., 0]
+    return mlp(p["head"], _pooled(h, g, spec, obs.shape[:-1]), precision=prec,
+               weight_grad=wg)[..., 0]
 
 
 def _nervenet(g: PaddedGraph, spec: GNNSpec) -> Network:
@@ -266,7 +274,7 @@ def _nervenet(g: PaddedGraph, spec: GNNSpec) -> Network:
         out = mlp(p["output"], _node_rows(h, g.act_node, spec),
                   type_ids=g.act_kind if spec.output == "per_kind" else None,
                   precision=dot_precision(spec.matmul_precision), impl=spec.typed_matmul,
-                  node_axis=_node_axis(spec))
+                  node_axis=_node_axis(spec), weight_grad=spec.weight_grad)
         slot = jax.nn.one_hot(g.act_slot, slots)
         if spec.layout == "node":  # (A, B, slots) -> (..., A)
             mean = jnp.sum(out * slot[:, None, :], axis=-1).T.reshape(obs.shape[:-1] + (-1,))
@@ -296,7 +304,7 @@ def _treenet(g: PaddedGraph, spec: GNNSpec) -> Network:
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         h = gnn_states(p["gnn"], g, obs, spec)
         mean = mlp(p["output"], _node_rows(h, super_node, spec),
-                   precision=dot_precision(spec.matmul_precision))
+                   precision=dot_precision(spec.matmul_precision), weight_grad=spec.weight_grad)
         mean = mean.reshape(obs.shape[:-1] + mean.shape[-1:]) * act_mask
         log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
         return mean, log_std, _value_apply(p["value"], g, obs, h, spec)
@@ -304,7 +312,8 @@ def _treenet(g: PaddedGraph, spec: GNNSpec) -> Network:
     return Network(init, apply, "treenet")
 
 
-def _mlp_network(g: PaddedGraph, hidden: tuple[int, ...], precision: str) -> Network:
+def _mlp_network(g: PaddedGraph, hidden: tuple[int, ...], precision: str,
+                 weight_grad: str = "dot") -> Network:
     n_obs, n_act = g.observation_size, g.num_actions
     act_mask = g.act_mask.astype(jnp.float32)
 
@@ -315,9 +324,10 @@ def _mlp_network(g: PaddedGraph, hidden: tuple[int, ...], precision: str) -> Net
                 "value": mlp_init(k_v, [n_obs, *hidden, 1])}
 
     def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        mean = mlp(p["policy"], obs, precision=precision) * act_mask
+        mean = mlp(p["policy"], obs, precision=precision, weight_grad=weight_grad) * act_mask
         log_std = jnp.broadcast_to(p["log_std"] * act_mask, mean.shape)
-        return mean, log_std, mlp(p["value"], obs, precision=precision)[..., 0]
+        return mean, log_std, mlp(p["value"], obs, precision=precision,
+                                  weight_grad=weight_grad)[..., 0]
 
     return Network(init, apply, "mlp")
 
