@@ -48,8 +48,8 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     baseline of the paper's fine-tuning figures, as further runs of the same vmapped program
     (one run over twice the batch instead of two runs one after the other). ``out`` receives
     the fine-tuned checkpoint and its metrics (one ``seed<k>/`` folder each for several
-    checkpoints). ``log`` receives progress lines: the
-    start, about every tenth of the iterations, and the end.
+    checkpoints). ``log`` receives progress lines: the start, about every tenth of the
+    iterations, and the end.
     """
     ckpts = [ckpts] if isinstance(ckpts, checkpoint.Checkpoint) else list(ckpts)
     labels = list(labels) if labels is not None else list(range(len(ckpts)))
