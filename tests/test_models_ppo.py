@@ -247,3 +247,23 @@ def test_running_statistics_match_numpy():
     np.testing.assert_allclose(s.var, both.var(0), rtol=1e-4)
     x = normalize(s, jnp.asarray(both))
     assert float(jnp.abs(x).max()) <= 5.0
+
+
+def test_runs_batched_by_map_equal_vmapped_runs():
+    from nervenet_jax.train import over_runs, runs_batching
+
+    def run(key, scale):  # a run with a loop inside, like a training run's scan
+        x = jax.random.normal(key, (4, 3))
+        out, _ = jax.lax.scan(lambda c, _: (c * scale + 1.0, None), x, None, length=3)
+        return {"x": out, "sum": out.sum()}
+
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    scales = jnp.array([0.5, 1.0, 2.0])
+    mapped = jax.jit(over_runs(run, "map"))(keys, scales)
+    vmapped = jax.jit(over_runs(run, "vmap"))(keys, scales)
+    jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6), mapped,
+                           vmapped)
+    assert mapped["x"].shape == (3, 4, 3)
+    assert runs_batching("cpu") == "map" and runs_batching("gpu") == "vmap"
+    with pytest.raises(ValueError, match="choose 'vmap' or 'map'"):
+        over_runs(run, "pmap")

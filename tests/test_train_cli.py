@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -288,6 +289,10 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     assert "[transfer] zero-shot SnakeFour nervenet seed 2: reward" in err
     assert "fine-tuning and from scratch SnakeFour: 4 run(s) x 2 iterations" in err
     assert "fine-tuning and from scratch SnakeFour: done in" in err
+    # iterations count from 1; on CPU the runs go one after another and each reports
+    assert re.search(r"SnakeFour: iteration 2/2, run 4/4 \(seed 2 from scratch\), 256 steps, "
+                     r"return -?\d+\.\d", err)  # episodes (20 steps) have ended by then
+    assert "iteration 3/2" not in err
     table = json.loads((tmp_path / "transfer.json").read_text())
     assert table["seeds"] == [0, 2]
     row = next(r for r in table["rows"] if r["scheme"] == "nervenet")

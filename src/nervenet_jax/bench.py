@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from nervenet_jax import envs
-from nervenet_jax.train import Hyper, TrainConfig, make_setup, make_train
+from nervenet_jax.train import Hyper, TrainConfig, make_setup, make_train, over_runs, runs_batching
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,14 +213,17 @@ def training(config: TrainConfig, seeds: int) -> dict[str, float]:
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(seeds)])
     hyper = Hyper.per_run(config, seeds)
     t0 = time.perf_counter()
-    fn = jax.jit(jax.vmap(train)).lower(keys, hyper).compile()
+    fn = jax.jit(over_runs(train, runs_batching())).lower(keys, hyper).compile()
     compile_s = time.perf_counter() - t0
     jax.block_until_ready(fn(keys, hyper))  # warm
     t0 = time.perf_counter()
     jax.block_until_ready(fn(keys, hyper))
     wall = time.perf_counter() - t0
     steps = config.num_iterations * config.steps_per_iteration * seeds
-    return {"train_env_steps_per_s": steps / wall, "compile_s": compile_s, "train_wall_s": wall}
+    rec = {"train_env_steps_per_s": steps / wall, "compile_s": compile_s, "train_wall_s": wall}
+    if seeds > 1 and runs_batching() != "vmap":
+        rec["runs_batching"] = runs_batching()  # seeds one after another (CPU)
+    return rec
 
 
 def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> list[dict]:

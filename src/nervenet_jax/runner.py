@@ -14,7 +14,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from nervenet_jax import checkpoint
-from nervenet_jax.train import Hyper, TrainConfig, make_setup, make_train, stack_inits
+from nervenet_jax.train import (
+    Hyper,
+    TrainConfig,
+    make_setup,
+    make_train,
+    over_runs,
+    runs_batching,
+    stack_inits,
+)
 
 
 class MetricsWriter:
@@ -22,8 +30,9 @@ class MetricsWriter:
 
     def __init__(self, out: Path | None, seeds: Sequence[int], steps_per_iteration: int,
                  on_row: Callable[[int, dict], None] | None = None,
-                 step_offsets: dict[int, int] | None = None) -> None:
+                 step_offsets: dict[int, int] | None = None, parallel: bool = True) -> None:
         self.out, self.seeds, self.spi, self.on_row = out, list(seeds), steps_per_iteration, on_row
+        self.parallel = parallel  # seeds vmapped together (else one after another, lax.map)
         self.offsets = dict(step_offsets or {})  # env steps done before this run (resumed seeds)
         self.start = time.perf_counter()
         self.last: dict[int, float] = {}
@@ -38,15 +47,16 @@ class MetricsWriter:
     def __call__(self, run: int, iteration: int, metrics: dict[str, float]) -> None:
         now = time.perf_counter()
         seed = self.seeds[run] if run < len(self.seeds) else run
-        prev = self.last.get(run, self.start)
-        self.last[run] = now
         # Under vmap every seed reports each iteration: count the batch's steps once per round.
+        # Under lax.map the seeds run one after another: time since the last report of any.
+        prev = self.last.get(run if self.parallel else -1, self.start)
+        self.last[run if self.parallel else -1] = now
         dt = max(now - prev, 1e-9)
+        together = self.parallel and len(self.seeds) > 1
         if self.offsets.get(seed) and "env_steps" in metrics:
             metrics = dict(metrics, env_steps=metrics["env_steps"] + self.offsets[seed])
         row = dict(metrics, seed=seed, iteration=iteration, wall_s=now - self.start,
-                   steps_per_s=self.spi * len(self.seeds) / dt if len(self.seeds) > 1
-                   else self.spi / dt)
+                   steps_per_s=self.spi * len(self.seeds) / dt if together else self.spi / dt)
         row = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
         self.rows.setdefault(seed, []).append(row)
         if seed in self.files:
@@ -120,7 +130,8 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
                  on_compiled: Callable[[float], None] | None = None,
                  resume: dict[int, checkpoint.Checkpoint] | None = None,
                  keep_snapshots: bool = False) -> dict[str, Any]:
-    """Train ``config`` for every seed at once (vmap), write metrics and checkpoints to ``out``.
+    """Train ``config`` for every seed in one program (vmapped; on CPU one after another, see
+    ``train.runs_batching``), write metrics and checkpoints to ``out``.
 
     ``resume`` (seed -> checkpoint, see ``load_resume``) continues those seeds from their
     parameters and observation normaliser for ``config.total_steps`` more steps; the optimiser
@@ -143,7 +154,9 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     setup = make_setup(config)
     if resume is not None:
         _check_resumable(config, setup, resume)
-    writer = MetricsWriter(out_dir, seeds, config.steps_per_iteration, on_row, offsets)
+    batching = runs_batching()
+    writer = MetricsWriter(out_dir, seeds, config.steps_per_iteration, on_row, offsets,
+                           parallel=batching == "vmap")
     graph = setup.graph.to_dict()
     extra = {"resumed_from_steps": offsets} if resume else {}
     device = jax.devices()[0].device_kind
@@ -174,7 +187,7 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     if resume is not None:
         args += (stack_inits([(resume[s].params, resume[s].obs_stats) for s in seeds]),)
     t0 = time.perf_counter()
-    compiled = jax.jit(jax.vmap(train)).lower(*args).compile()
+    compiled = jax.jit(over_runs(train, batching)).lower(*args).compile()
     compile_s = time.perf_counter() - t0
     if on_compiled is not None:
         on_compiled(compile_s)

@@ -239,6 +239,28 @@ class Setup:
     batched: envs.Batched
 
 
+def runs_batching(backend: str | None = None) -> str:
+    """How several runs share one program: ``vmap`` on accelerators, ``map`` on CPU.
+
+    On CPU, jaxlib 0.10's batched LAPACK kernels (the Cholesky factorisation of MJX's Newton
+    solver) fan a large batch out over XLA's thread pool and can wait on it for ever: runs
+    vmapped together (3 x 32 Centipede envs) hung where one run's 32 envs never did. A
+    ``lax.map`` over the runs keeps each physics batch at one run's size.
+    """
+    return "map" if (backend or jax.default_backend()) == "cpu" else "vmap"
+
+
+def over_runs(train: Callable, batching: str | None = None) -> Callable:
+    """``train`` over a leading axis of runs in every argument, batched as ``batching`` says
+    (``vmap`` or ``map``; default ``runs_batching()``)."""
+    batching = batching or runs_batching()
+    if batching == "vmap":
+        return jax.vmap(train)
+    if batching != "map":
+        raise ValueError(f"unknown runs batching {batching!r}; choose 'vmap' or 'map'")
+    return lambda *args: jax.lax.map(lambda xs: train(*xs), args)
+
+
 def make_setup(config: TrainConfig) -> Setup:
     """Build the env, its graph (the star graph for TreeNet) and the network."""
     config.validate()

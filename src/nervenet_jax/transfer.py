@@ -16,7 +16,7 @@ import numpy as np
 
 from nervenet_jax import checkpoint, evaluate
 from nervenet_jax.ppo import init_stats
-from nervenet_jax.train import Hyper, make_setup, make_train, stack_inits
+from nervenet_jax.train import Hyper, make_setup, make_train, over_runs, runs_batching, stack_inits
 
 
 def zero_shot(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, episodes: int,
@@ -78,21 +78,34 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     t0 = time.perf_counter()
     what = "fine-tuning and from scratch" if scratch else "fine-tuning"
 
-    def on_metrics(run: int, it: int, m: dict) -> None:
-        rows[run].append(dict(m, iteration=it))
-        if run == runs - 1 and (it + 1) % every == 0:
-            tuned = {k: rows[k] for k in range(n)}
-            line = (f"{what} {target}: iteration {it + 1}/{cfg.num_iterations}, "
-                    f"{int(m['env_steps'])} steps per run, mean return "
-                    f"{_mean_return(tuned, it):.1f}")
-            if scratch:
-                fresh = {k: rows[k] for k in range(n, runs)}
-                line += f" (from scratch {_mean_return(fresh, it):.1f})"
-            say(f"{line}, {time.perf_counter() - t0:.0f} s")
+    batching = runs_batching()
 
-    train = jax.jit(jax.vmap(make_train(cfg, on_metrics, setup)))
+    def on_metrics(run: int, it: int, m: dict) -> None:
+        """``it`` counts from 1: the iterations done."""
+        rows[run].append(dict(m, iteration=it))
+        if it % every:
+            return
+        head = f"{what} {target}: iteration {it}/{cfg.num_iterations}, "
+        if batching == "map":  # the runs go one after another: report each
+            label = labels[run] if run < n else f"{labels[run - n]} from scratch"
+            say(f"{head}run {run + 1}/{runs} (seed {label}), {int(m['env_steps'])} steps, "
+                f"return {m['episode_return']:.1f}, {time.perf_counter() - t0:.0f} s")
+            return
+        if run != runs - 1:
+            return
+        tuned = {k: rows[k] for k in range(n)}
+        line = (f"{head}{int(m['env_steps'])} steps per run, mean return "
+                f"{_mean_return(tuned, it - 1):.1f}")
+        if scratch:
+            fresh = {k: rows[k] for k in range(n, runs)}
+            line += f" (from scratch {_mean_return(fresh, it - 1):.1f})"
+        say(f"{line}, {time.perf_counter() - t0:.0f} s")
+
+    train = jax.jit(over_runs(make_train(cfg, on_metrics, setup), batching))
+    together = "vmapped" if batching == "vmap" else "one after another in one program (CPU)"
     say(f"{what} {target}: {runs} run(s) x {cfg.num_iterations} iterations of "
-        f"{cfg.steps_per_iteration} steps, vmapped (the first one includes the compile)")
+        f"{cfg.steps_per_iteration} steps, {together} (the first iteration includes the "
+        f"compile)")
     base = jax.random.PRNGKey(seed)
     keys = jnp.stack([base if n == 1 else jax.random.fold_in(base, k) for k in range(n)])
     inits = [(p.params, p.obs_stats) for p in policies]
