@@ -277,6 +277,25 @@ def test_scratch_runs_share_their_models_colour(root, tmp_path):
     assert label.startswith("CpCentipedeSix treenet, from scratch") and dashed
 
 
+
+def test_vmapped_finetune_reports_the_seeds_mean(root):
+    """The GPU path of ``transfer``: the seeds vmapped, one progress line per iteration."""
+    from nervenet_jax.transfer import finetune
+
+    ck = root / "checkpoints" / "nervenet" / "SnakeThree"
+    ckpts = [checkpoint.load(ck / f"seed{s}") for s in (0, 1)]
+    lines: list[str] = []
+    out = finetune(ckpts, "SnakeFour", None, 256, 0, None, labels=[0, 1], log=lines.append,
+                   batching="vmap", overrides={"num_envs": 8, "unroll_length": 16,
+                                               "num_minibatches": 2, "update_epochs": 1,
+                                               "max_episode_steps": 20})
+    assert "2 run(s) x 2 iterations of 128 steps, vmapped" in lines[0]
+    last = next(x for x in lines if "iteration 2/2" in x)
+    mean = float(re.search(r"256 steps per run, mean return (-?\d+\.\d)", last).group(1))
+    ends = [c[-1][1] for c in out["curves"]]  # each seed's return at the last iteration
+    assert mean == pytest.approx(np.mean(ends), abs=0.06)
+    assert not any("iteration 3/2" in x for x in lines)
+
 def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     ck = root / "checkpoints" / "nervenet" / "SnakeThree"
     argv = ["transfer", "--from", str(ck), "--to", "SnakeFour", "--episodes", "2",

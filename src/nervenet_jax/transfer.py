@@ -37,16 +37,18 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
              scheme: str | None, steps: int, seed: int, out: Path | None,
              overrides: dict[str, Any] | None = None, scratch: bool = False,
              labels: Sequence[int] | None = None,
-             log: Callable[[str], None] | None = None) -> dict[str, Any]:
+             log: Callable[[str], None] | None = None,
+             batching: str | None = None) -> dict[str, Any]:
     """Continue PPO on ``target`` from the transferred weights; returns the learning curves.
 
     ``ckpts`` is one checkpoint or several (the pre-trained seeds of one run, ``labels`` their
-    seed numbers), fine-tuned together in one vmapped program: ``curve`` is the mean return over
+    seed numbers), fine-tuned together in one program (``batching``: ``vmap`` or ``map``,
+    default ``train.runs_batching()``, vmapped but on CPU): ``curve`` is the mean return over
     them per iteration, ``curves`` each one's. ``overrides`` changes training fields of the
     checkpoint's config (``FINETUNE_FIELDS``); ``scratch`` also trains as many fresh
     initialisations on the same environment keys (``scratch_curve`` / ``scratch_curves``), the
-    baseline of the paper's fine-tuning figures, as further runs of the same vmapped program
-    (one run over twice the batch instead of two runs one after the other). ``out`` receives
+    baseline of the paper's fine-tuning figures, as further runs of the same program (vmapped:
+    one run over twice the batch instead of two runs one after the other). ``out`` receives
     the fine-tuned checkpoint and its metrics (one ``seed<k>/`` folder each for several
     checkpoints). ``log`` receives progress lines: the start, about every tenth of the
     iterations, and the end.
@@ -78,7 +80,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     t0 = time.perf_counter()
     what = "fine-tuning and from scratch" if scratch else "fine-tuning"
 
-    batching = runs_batching()
+    batching = batching or runs_batching()
 
     def on_metrics(run: int, it: int, m: dict) -> None:
         """``it`` counts from 1: the iterations done."""
