@@ -277,7 +277,6 @@ def test_scratch_runs_share_their_models_colour(root, tmp_path):
     assert label.startswith("CpCentipedeSix treenet, from scratch") and dashed
 
 
-
 def test_vmapped_finetune_reports_the_seeds_mean(root):
     """The GPU path of ``transfer``: the seeds vmapped, one progress line per iteration."""
     from nervenet_jax.transfer import finetune
@@ -295,6 +294,7 @@ def test_vmapped_finetune_reports_the_seeds_mean(root):
     ends = [c[-1][1] for c in out["curves"]]  # each seed's return at the last iteration
     assert mean == pytest.approx(np.mean(ends), abs=0.06)
     assert not any("iteration 3/2" in x for x in lines)
+
 
 def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     ck = root / "checkpoints" / "nervenet" / "SnakeThree"

@@ -213,7 +213,8 @@ def training(config: TrainConfig, seeds: int) -> dict[str, float]:
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(seeds)])
     hyper = Hyper.per_run(config, seeds)
     t0 = time.perf_counter()
-    fn = jax.jit(over_runs(train, runs_batching())).lower(keys, hyper).compile()
+    batching = runs_batching()
+    fn = jax.jit(over_runs(train, batching)).lower(keys, hyper).compile()
     compile_s = time.perf_counter() - t0
     jax.block_until_ready(fn(keys, hyper))  # warm
     t0 = time.perf_counter()
@@ -221,8 +222,8 @@ def training(config: TrainConfig, seeds: int) -> dict[str, float]:
     wall = time.perf_counter() - t0
     steps = config.num_iterations * config.steps_per_iteration * seeds
     rec = {"train_env_steps_per_s": steps / wall, "compile_s": compile_s, "train_wall_s": wall}
-    if seeds > 1 and runs_batching() != "vmap":
-        rec["runs_batching"] = runs_batching()  # seeds one after another (CPU)
+    if seeds > 1 and batching != "vmap":
+        rec["runs_batching"] = batching  # seeds one after another (CPU)
     return rec
 
 

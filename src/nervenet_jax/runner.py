@@ -49,8 +49,9 @@ class MetricsWriter:
         seed = self.seeds[run] if run < len(self.seeds) else run
         # Under vmap every seed reports each iteration: count the batch's steps once per round.
         # Under lax.map the seeds run one after another: time since the last report of any.
-        prev = self.last.get(run if self.parallel else -1, self.start)
-        self.last[run if self.parallel else -1] = now
+        clock = run if self.parallel else -1
+        prev = self.last.get(clock, self.start)
+        self.last[clock] = now
         dt = max(now - prev, 1e-9)
         together = self.parallel and len(self.seeds) > 1
         if self.offsets.get(seed) and "env_steps" in metrics:

@@ -43,7 +43,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
 
     ``ckpts`` is one checkpoint or several (the pre-trained seeds of one run, ``labels`` their
     seed numbers), fine-tuned together in one program (``batching``: ``vmap`` or ``map``,
-    default ``train.runs_batching()``, vmapped but on CPU): ``curve`` is the mean return over
+    default ``train.runs_batching()``: vmapped except on CPU): ``curve`` is the mean return over
     them per iteration, ``curves`` each one's. ``overrides`` changes training fields of the
     checkpoint's config (``FINETUNE_FIELDS``); ``scratch`` also trains as many fresh
     initialisations on the same environment keys (``scratch_curve`` / ``scratch_curves``), the
