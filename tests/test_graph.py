@@ -35,6 +35,26 @@ def test_centipede_four_edges_follow_the_paper():
     assert all((r, s) in pairs for s, r in pairs)
 
 
+@pytest.mark.parametrize("name,star", [("CentipedeFour", False), ("SnakeFive", False),
+                                       ("CentipedeSix", True)])
+def test_edge_direction_marks_child_to_parent(name, star):
+    ag = g(name, star=star)
+    down = ag.edges[~ag.edge_up]
+    up = {tuple(e) for e in ag.edges[ag.edge_up].tolist()}
+    assert {(r, s) for s, r in down.tolist()} == up  # each up edge reverses a down edge
+    parent = dict((r, s) for s, r in down.tolist())
+    root = ag.num_nodes - 1 if star else 0
+    assert len(parent) == ag.num_nodes - 1 and root not in parent  # one parent per node
+    for node in range(ag.num_nodes):  # following parents always reaches the root
+        for _ in range(ag.num_nodes):
+            node = parent.get(node, node)
+        assert node == root
+    padded = graph.pad(ag, num_edges=ag.num_edges + 4)
+    types = np.asarray(padded.directed_edge_type())[: ag.num_edges]
+    assert np.array_equal(types, ag.edge_types + len(graph.EDGE_TYPES) * ag.edge_up)
+    assert float(padded.adjacency(directed=True).sum()) == ag.num_edges
+
+
 def test_node_observations():
     ag = g("CentipedeFour")
     m = mujoco.MjModel.from_xml_string(MODELS["CentipedeFour"])

@@ -18,7 +18,9 @@ OBS = jax.random.normal(jax.random.PRNGKey(1), (5, SIX.observation_size))
     ("nervenet", models.GNNSpec(message_passing="dense", output="per_kind", value="gnn")),
     ("nervenet", models.GNNSpec(aggregation="max", update="mlp", value="shared")),
     ("nervenet", models.GNNSpec(aggregation="sum", prop_steps=2)),
+    ("nervenet", models.GNNSpec(edge_direction="directed", message_passing="dense")),
     ("treenet", models.GNNSpec()),
+    ("treenet", models.GNNSpec(edge_direction="directed")),
     ("mlp", models.GNNSpec()),
 ])
 def test_padding_is_invisible(model, spec):
@@ -50,6 +52,27 @@ def test_nervenet_weights_drive_any_size():
         jax.tree_util.tree_map(jnp.shape, params["gnn"])
     mean, _, _ = net40.apply(moved, jnp.zeros((2, forty.observation_size)))
     assert mean.shape == (2, 118) and bool(jnp.all(jnp.isfinite(mean)))
+
+
+@pytest.mark.parametrize("message_passing", ["segment", "dense"])
+def test_directed_edges_split_the_message_functions(message_passing):
+    # with the up-the-tree functions equal to the down ones, directed is undirected; with other
+    # up functions the actions change, so direction reaches the output
+    spec = models.GNNSpec(prop_steps=2, message_passing=message_passing)
+    undirected = models.make_network("nervenet", graph.pad(SIX), spec)
+    directed = models.make_network("nervenet", graph.pad(SIX),
+                                   spec._replace(edge_direction="directed"))
+    params = undirected.init(jax.random.PRNGKey(0))
+    shapes = jax.tree_util.tree_map(jnp.shape, directed.init(jax.random.PRNGKey(0)))
+    assert shapes["gnn"]["message"]["w"] == (2 * len(graph.EDGE_TYPES), 64, 64)
+    tied = {**params, "gnn": {**params["gnn"], "message": jax.tree_util.tree_map(
+        lambda w: jnp.concatenate([w, w]), params["gnn"]["message"])}}
+    mean = undirected.apply(params, OBS)[0]
+    np.testing.assert_allclose(directed.apply(tied, OBS)[0], mean, atol=1e-6)
+    t = len(graph.EDGE_TYPES)
+    flipped = {**tied, "gnn": {**tied["gnn"], "message": jax.tree_util.tree_map(
+        lambda w: w.at[t:].multiply(-1.0), tied["gnn"]["message"])}}
+    assert float(jnp.abs(directed.apply(flipped, OBS)[0] - mean).max()) > 1e-3
 
 
 def test_mlpaa_keeps_the_shared_part():

@@ -71,6 +71,7 @@ class AgentGraph:
     node_kinds: tuple[str, ...]
     edges: np.ndarray  # (E, 2) sender, receiver; both directions of every undirected edge
     edge_types: np.ndarray  # (E,) indices into EDGE_TYPES
+    edge_up: np.ndarray  # (E,) bool: the sender is the receiver's child (star: a node to super)
     node_obs: tuple[np.ndarray, ...]  # per node: indices into the flat observation
     actuated_nodes: np.ndarray  # (nu,) node of each actuator, in actuator order
     actuator_slots: np.ndarray  # (nu,) index of the actuator among those of its node
@@ -278,6 +279,7 @@ def from_mjcf(
 
     edge_arr = np.array([e for s, r in edges for e in ((s, r), (r, s))], np.int32).reshape(-1, 2)
     edge_types = np.array([edge_type_id(types[s], types[r]) for s, r in edge_arr], np.int32)
+    edge_up = np.tile(np.array([False, True]), len(edges))  # (parent, child), then (child, parent)
     act_nodes = np.array([joint_node[int(model.actuator_trnid[a, 0])] for a in range(model.nu)],
                          np.int32)
     slots = np.zeros(model.nu, np.int32)
@@ -290,6 +292,7 @@ def from_mjcf(
         node_kinds=tuple(kinds),
         edges=edge_arr,
         edge_types=edge_types,
+        edge_up=edge_up,
         node_obs=tuple(obs),
         actuated_nodes=act_nodes,
         actuator_slots=slots,
@@ -330,6 +333,7 @@ class PaddedGraph:
     receivers: jnp.ndarray  # (..., E) int32
     edge_mask: jnp.ndarray  # (..., E) bool
     edge_type: jnp.ndarray  # (..., E) int32, into EDGE_TYPES
+    edge_up: jnp.ndarray  # (..., E) bool, the sender is the receiver's child
     obs_index: jnp.ndarray  # (..., N, K) int32, into the (padded) flat observation
     obs_mask: jnp.ndarray  # (..., N, K) bool
     act_node: jnp.ndarray  # (..., A) int32, node of each action
@@ -351,10 +355,17 @@ class PaddedGraph:
     def max_slots(self) -> int:
         return int(np.max(np.asarray(self.act_slot))) + 1 if self.act_slot.size else 1
 
-    def adjacency(self) -> jnp.ndarray:
-        """Dense (..., edge type, receiver, sender) 0/1 adjacency of the unmasked edges."""
-        n, t = self.num_nodes, len(EDGE_TYPES)
-        onehot_t = jnp.eye(t, dtype=jnp.float32)[self.edge_type] * self.edge_mask[..., None]
+    def directed_edge_type(self) -> jnp.ndarray:
+        """(..., E) edge types that also tell the direction: ``edge_type`` for a message down
+        the tree (parent to child), ``edge_type + len(EDGE_TYPES)`` for one up."""
+        return self.edge_type + len(EDGE_TYPES) * self.edge_up.astype(self.edge_type.dtype)
+
+    def adjacency(self, directed: bool = False) -> jnp.ndarray:
+        """Dense (..., edge type, receiver, sender) 0/1 adjacency of the unmasked edges; with
+        ``directed``, over the ``2 * len(EDGE_TYPES)`` types of ``directed_edge_type``."""
+        n, t = self.num_nodes, len(EDGE_TYPES) * (2 if directed else 1)
+        types = self.directed_edge_type() if directed else self.edge_type
+        onehot_t = jnp.eye(t, dtype=jnp.float32)[types] * self.edge_mask[..., None]
         recv = jnp.eye(n, dtype=jnp.float32)[self.receivers]
         send = jnp.eye(n, dtype=jnp.float32)[self.senders]
         return jnp.einsum("...et,...er,...es->...trs", onehot_t, recv, send)
@@ -412,7 +423,8 @@ def pad(
             "node_mask": np.zeros(n, bool), "node_type": np.zeros(n, np.int32),
             "node_kind": np.zeros(n, np.int32), "senders": np.zeros(e, np.int32),
             "receivers": np.zeros(e, np.int32), "edge_mask": np.zeros(e, bool),
-            "edge_type": np.zeros(e, np.int32), "obs_index": np.zeros((n, k), np.int32),
+            "edge_type": np.zeros(e, np.int32), "edge_up": np.zeros(e, bool),
+            "obs_index": np.zeros((n, k), np.int32),
             "obs_mask": np.zeros((n, k), bool), "act_node": np.zeros(a, np.int32),
             "act_slot": np.zeros(a, np.int32), "act_kind": np.zeros(a, np.int32),
             "act_mask": np.zeros(a, bool),
@@ -426,6 +438,7 @@ def pad(
         out["receivers"][:ne] = g.edges[:, 1]
         out["edge_mask"][:ne] = True
         out["edge_type"][:ne] = g.edge_types
+        out["edge_up"][:ne] = g.edge_up
         for i, idx in enumerate(g.node_obs):
             out["obs_index"][i, : len(idx)] = idx
             out["obs_mask"][i, : len(idx)] = True

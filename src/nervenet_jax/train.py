@@ -74,6 +74,9 @@ class TrainConfig:
     # how each matmul's weight gradient is computed (same values): dot (one matmul over the
     # whole batch, as autodiff writes it) or split (chunks of rows, then a sum: split-K)
     weight_grad: str = "dot"
+    # message functions per edge type: undirected (the original's) or directed (down and up the
+    # tree apart; see models.EDGE_DIRECTIONS)
+    edge_direction: str = "undirected"
     # physics
     profile: str = "faithful"
     max_episode_steps: int = 1000

@@ -3,6 +3,7 @@
 from nervenet_jax.models.layers import MATMUL_PRECISIONS, TYPED_MATMULS, WEIGHT_GRADS
 from nervenet_jax.models.networks import (
     AGGREGATIONS,
+    EDGE_DIRECTIONS,
     LAYOUTS,
     MESSAGE_PASSING,
     MODELS,
@@ -16,7 +17,7 @@ from nervenet_jax.models.networks import (
 )
 from nervenet_jax.models.transfer import TRANSFER_MODES, pad_params, transfer_params
 
-__all__ = ["AGGREGATIONS", "LAYOUTS", "MATMUL_PRECISIONS", "MESSAGE_PASSING", "MODELS",
-           "OUTPUT_MODES", "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES", "VALUE_MODES",
+__all__ = ["AGGREGATIONS", "EDGE_DIRECTIONS", "LAYOUTS", "MATMUL_PRECISIONS", "MESSAGE_PASSING",
+           "MODELS", "OUTPUT_MODES", "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES", "VALUE_MODES",
            "WEIGHT_GRADS", "GNNSpec", "Network", "check_spec", "make_network", "pad_params",
            "transfer_params"]

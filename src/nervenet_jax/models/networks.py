@@ -41,6 +41,10 @@ MESSAGE_PASSING = ("segment", "dense")
 # plain (or leading-batch) GEMM with no transpose. Same values, different speed.
 LAYOUTS = ("batch", "node")
 OUTPUT_MODES = ("shared", "per_kind")
+# "undirected": one message function per unordered pair of node types (the original's edge
+# types); "directed": a message down the tree (parent to child) and one up use different
+# functions, so a node can tell the neighbour towards the root from the one away from it.
+EDGE_DIRECTIONS = ("undirected", "directed")
 
 
 class Network(NamedTuple):
@@ -69,6 +73,7 @@ class GNNSpec(NamedTuple):
     typed_matmul: str = "gather"  # one of layers.TYPED_MATMULS
     layout: str = "batch"  # one of LAYOUTS
     weight_grad: str = "dot"  # one of layers.WEIGHT_GRADS, for every model
+    edge_direction: str = "undirected"  # one of EDGE_DIRECTIONS
 
 
 def _check(value: str, allowed: tuple[str, ...], what: str) -> None:
@@ -87,6 +92,7 @@ def check_spec(spec: GNNSpec) -> None:
     _check(spec.typed_matmul, TYPED_MATMULS, "typed matmul")
     _check(spec.layout, LAYOUTS, "layout")
     _check(spec.weight_grad, WEIGHT_GRADS, "weight gradient")
+    _check(spec.edge_direction, EDGE_DIRECTIONS, "edge direction")
     if spec.hidden <= spec.kind_embed:
         raise ValueError(f"hidden ({spec.hidden}) must exceed kind_embed ({spec.kind_embed})")
     if spec.prop_steps < 0:
@@ -100,13 +106,22 @@ def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
     params = {
         "input": dense_init(k_in, k_obs, h - spec.kind_embed, 1.0, len(NODE_TYPES)),
         "kind_embed": 0.1 * jax.random.normal(k_kind, (len(g.kinds), spec.kind_embed)),
-        "message": dense_init(k_msg, h, h, 1.0, len(EDGE_TYPES)),
+        "message": dense_init(k_msg, h, h, 1.0, _num_edge_types(spec)),
     }
     if spec.update == "gru":
         params["update"] = gru_init(k_up, h, h, len(NODE_TYPES))
     else:
         params["update"] = dense_init(k_up, 2 * h, h, 1.0, len(NODE_TYPES))
     return params
+
+
+def _num_edge_types(spec: GNNSpec) -> int:
+    return len(EDGE_TYPES) * (2 if spec.edge_direction == "directed" else 1)
+
+
+def _edge_types(g: PaddedGraph, spec: GNNSpec) -> jax.Array:
+    """Per edge, the index of its message function."""
+    return g.directed_edge_type() if spec.edge_direction == "directed" else g.edge_type
 
 
 def _node_axis(spec: GNNSpec) -> int:
@@ -159,8 +174,11 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
         inv_degree = inv_degree[:, None]
 
     if spec.message_passing == "dense" and spec.aggregation != "max":
-        present = np.unique(np.asarray(g.edge_type)[np.asarray(g.edge_mask)])
-        adjacency = g.adjacency()[present]  # (T', receiver, sender)
+        directed = spec.edge_direction == "directed"
+        types = np.asarray(g.edge_type) + (len(EDGE_TYPES) * np.asarray(g.edge_up) if directed
+                                           else 0)  # host-side: the graph is a constant
+        present = np.unique(types[np.asarray(g.edge_mask)])
+        adjacency = g.adjacency(directed)[present]  # (T', receiver, sender)
 
         def dense_agg(p: Params, h: jax.Array) -> jax.Array:
             w, b = p["w"][present], p["b"][present]
@@ -176,12 +194,14 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
 
         return dense_agg
 
+    edge_type = _edge_types(g, spec)
+
     def segment_agg(p: Params, h: jax.Array) -> jax.Array:
         if node_major:
-            msgs = jnp.tanh(typed_dense(p, h[g.senders], g.edge_type, prec, spec.typed_matmul, 0,
+            msgs = jnp.tanh(typed_dense(p, h[g.senders], edge_type, prec, spec.typed_matmul, 0,
                                         spec.weight_grad))
         else:
-            msgs = jnp.tanh(typed_dense(p, h[..., g.senders, :], g.edge_type, prec,
+            msgs = jnp.tanh(typed_dense(p, h[..., g.senders, :], edge_type, prec,
                                         spec.typed_matmul))  # (..., E, H)
             msgs = jnp.moveaxis(msgs, -2, 0)  # segment ops reduce over the leading axis
         if spec.aggregation == "max":
