@@ -85,6 +85,13 @@ PLANS = {
                                 tag="-small-seeds3to7", snapshots=True,
                                 **dict(SMALL, reset_pool=256, message_passing="dense",
                                        matmul_precision="bf16x3"))],
+    # session 18: directed edge types (separate message functions down and up the tree), which
+    # lifted every Snake zero-shot row above the paper; the same question for CentipedeFour
+    # (one torso between two others appears only beyond four) and CentipedeSix
+    "centipede-directed": [job(e, "nervenet", steps, tag="-small-directed", snapshots=True,
+                               **dict(SMALL, reset_pool=256, message_passing="dense",
+                                      matmul_precision="bf16x3", edge_direction="directed"))
+                           for e, steps in (("CentipedeSix", 5e6), ("CentipedeFour", 5e6))],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
