@@ -81,6 +81,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     what = "fine-tuning and from scratch" if scratch else "fine-tuning"
 
     batching = batching or runs_batching()
+    reported: set[int] = set()
 
     def on_metrics(run: int, it: int, m: dict) -> None:
         """``it`` counts from 1: the iterations done."""
@@ -93,14 +94,16 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
             say(f"{head}run {run + 1}/{runs} (seed {label}), {int(m['env_steps'])} steps, "
                 f"return {m['episode_return']:.1f}, {time.perf_counter() - t0:.0f} s")
             return
-        if run != runs - 1:
+        # vmapped runs report in no fixed order: the line waits for the last of them
+        if it in reported or any(len(rows[k]) < it for k in range(runs)):
             return
+        reported.add(it)
         tuned = {k: rows[k] for k in range(n)}
         line = (f"{head}{int(m['env_steps'])} steps per run, mean return "
-                f"{_mean_return(tuned, it - 1):.1f}")
+                f"{_mean_return(tuned, it):.1f}")
         if scratch:
             fresh = {k: rows[k] for k in range(n, runs)}
-            line += f" (from scratch {_mean_return(fresh, it - 1):.1f})"
+            line += f" (from scratch {_mean_return(fresh, it):.1f})"
         say(f"{line}, {time.perf_counter() - t0:.0f} s")
 
     train = jax.jit(over_runs(make_train(cfg, on_metrics, setup), batching))
@@ -135,8 +138,9 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
 
 
 def _mean_return(rows: dict[int, list[dict]], it: int) -> float:
-    """The seeds' mean episode return at iteration ``it`` (NaN when no episode ended)."""
-    vals = [r[it]["episode_return"] for r in rows.values() if len(r) > it]
+    """The seeds' mean episode return at iteration ``it`` (counted from 1; NaN when no
+    episode ended)."""
+    vals = [r["episode_return"] for run in rows.values() for r in run if r["iteration"] == it]
     vals = [v for v in vals if not math.isnan(v)]
     return float(np.mean(vals)) if vals else math.nan
 
