@@ -50,7 +50,7 @@ def test_edge_direction_marks_child_to_parent(name, star):
             node = parent.get(node, node)
         assert node == root
     padded = graph.pad(ag, num_edges=ag.num_edges + 4)
-    types = np.asarray(padded.directed_edge_type())[: ag.num_edges]
+    types = padded.message_type(directed=True)[: ag.num_edges]
     assert np.array_equal(types, ag.edge_types + len(graph.EDGE_TYPES) * ag.edge_up)
     assert float(padded.adjacency(directed=True).sum()) == ag.num_edges
 

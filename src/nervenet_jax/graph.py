@@ -355,17 +355,18 @@ class PaddedGraph:
     def max_slots(self) -> int:
         return int(np.max(np.asarray(self.act_slot))) + 1 if self.act_slot.size else 1
 
-    def directed_edge_type(self) -> jnp.ndarray:
-        """(..., E) edge types that also tell the direction: ``edge_type`` for a message down
-        the tree (parent to child), ``edge_type + len(EDGE_TYPES)`` for one up."""
-        return self.edge_type + len(EDGE_TYPES) * self.edge_up.astype(self.edge_type.dtype)
+    def message_type(self, directed: bool = False) -> np.ndarray:
+        """(..., E) host-side index of each edge's message function: ``edge_type``, and with
+        ``directed`` ``len(EDGE_TYPES)`` more for a message up the tree (child to parent)."""
+        types = np.asarray(self.edge_type)
+        return types + len(EDGE_TYPES) * np.asarray(self.edge_up) if directed else types
 
     def adjacency(self, directed: bool = False) -> jnp.ndarray:
-        """Dense (..., edge type, receiver, sender) 0/1 adjacency of the unmasked edges; with
-        ``directed``, over the ``2 * len(EDGE_TYPES)`` types of ``directed_edge_type``."""
+        """Dense (..., message type, receiver, sender) 0/1 adjacency of the unmasked edges,
+        over the types of ``message_type(directed)``."""
         n, t = self.num_nodes, len(EDGE_TYPES) * (2 if directed else 1)
-        types = self.directed_edge_type() if directed else self.edge_type
-        onehot_t = jnp.eye(t, dtype=jnp.float32)[types] * self.edge_mask[..., None]
+        onehot_t = (jnp.eye(t, dtype=jnp.float32)[self.message_type(directed)]
+                    * self.edge_mask[..., None])
         recv = jnp.eye(n, dtype=jnp.float32)[self.receivers]
         send = jnp.eye(n, dtype=jnp.float32)[self.senders]
         return jnp.einsum("...et,...er,...es->...trs", onehot_t, recv, send)

@@ -119,9 +119,9 @@ def _num_edge_types(spec: GNNSpec) -> int:
     return len(EDGE_TYPES) * (2 if spec.edge_direction == "directed" else 1)
 
 
-def _edge_types(g: PaddedGraph, spec: GNNSpec) -> jax.Array:
+def _edge_types(g: PaddedGraph, spec: GNNSpec) -> np.ndarray:
     """Per edge, the index of its message function."""
-    return g.directed_edge_type() if spec.edge_direction == "directed" else g.edge_type
+    return g.message_type(spec.edge_direction == "directed")
 
 
 def _node_axis(spec: GNNSpec) -> int:
@@ -174,11 +174,8 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
         inv_degree = inv_degree[:, None]
 
     if spec.message_passing == "dense" and spec.aggregation != "max":
-        directed = spec.edge_direction == "directed"
-        types = np.asarray(g.edge_type) + (len(EDGE_TYPES) * np.asarray(g.edge_up) if directed
-                                           else 0)  # host-side: the graph is a constant
-        present = np.unique(types[np.asarray(g.edge_mask)])
-        adjacency = g.adjacency(directed)[present]  # (T', receiver, sender)
+        present = np.unique(_edge_types(g, spec)[np.asarray(g.edge_mask)])
+        adjacency = g.adjacency(spec.edge_direction == "directed")[present]  # (T', R, S)
 
         def dense_agg(p: Params, h: jax.Array) -> jax.Array:
             w, b = p["w"][present], p["b"][present]
