@@ -296,6 +296,23 @@ def test_vmapped_finetune_reports_the_seeds_mean(root):
     assert not any("iteration 3/2" in x for x in lines)
 
 
+def test_progress_return_is_the_latest_finished_episodes():
+    """Snake episodes end every ~16 iterations: the line shows the last ones, not NaN."""
+    from nervenet_jax.transfer import _last_return, _mean_return
+
+    nan = float("nan")
+    run0 = [dict(iteration=1, episode_return=nan), dict(iteration=2, episode_return=10.0),
+            dict(iteration=3, episode_return=nan), dict(iteration=4, episode_return=nan)]
+    run1 = [dict(iteration=1, episode_return=nan), dict(iteration=2, episode_return=nan),
+            dict(iteration=3, episode_return=30.0), dict(iteration=4, episode_return=nan)]
+    assert np.isnan(_last_return(run0, 1))
+    assert _last_return(run0, 4) == 10.0
+    assert _last_return(run1, 2) != _last_return(run1, 2)  # NaN: no episode ended yet
+    assert _mean_return({0: run0, 1: run1}, 2) == 10.0  # run 1 has none yet: left out
+    assert _mean_return({0: run0, 1: run1}, 4) == 20.0
+    assert _mean_return({0: run0, 1: run1}, 3) == 20.0
+
+
 def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     ck = root / "checkpoints" / "nervenet" / "SnakeThree"
     argv = ["transfer", "--from", str(ck), "--to", "SnakeFour", "--episodes", "2",

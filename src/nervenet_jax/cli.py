@@ -141,7 +141,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             bar.update(1)
         elif row["iteration"] % max(1, cfg.num_iterations // 20) == 0:
             print(f"seed {seed} iter {row['iteration']} steps {int(row['env_steps'])} "
-                  f"return {row.get('episode_return')} steps/s {row['steps_per_s']:.0f}",
+                  f"return {latest.get(seed, float('nan')):.1f} (latest episodes) "
+                  f"steps/s {row['steps_per_s']:.0f}",
                   flush=True)
 
     def on_compiled(seconds: float) -> None:

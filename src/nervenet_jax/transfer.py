@@ -92,7 +92,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
         if batching == "map":  # the runs go one after another: report each
             label = labels[run] if run < n else f"{labels[run - n]} from scratch"
             say(f"{head}run {run + 1}/{runs} (seed {label}), {int(m['env_steps'])} steps, "
-                f"return {m['episode_return']:.1f}, {time.perf_counter() - t0:.0f} s")
+                f"return {_last_return(rows[run], it):.1f}, {time.perf_counter() - t0:.0f} s")
             return
         # vmapped runs report in no fixed order: the line waits for the last of them
         if it in reported or any(len(rows[k]) < it for k in range(runs)):
@@ -137,10 +137,18 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     return result
 
 
+def _last_return(rows: list[dict], it: int) -> float:
+    """One run's return of the latest iteration up to ``it`` (counted from 1) in which an
+    episode ended: long episodes end in few iterations (NaN before the first)."""
+    for r in reversed(rows):
+        if r["iteration"] <= it and not math.isnan(r["episode_return"]):
+            return float(r["episode_return"])
+    return math.nan
+
+
 def _mean_return(rows: dict[int, list[dict]], it: int) -> float:
-    """The seeds' mean episode return at iteration ``it`` (counted from 1; NaN when no
-    episode ended)."""
-    vals = [r["episode_return"] for run in rows.values() for r in run if r["iteration"] == it]
+    """The runs' mean of ``_last_return`` at iteration ``it`` (runs with none yet left out)."""
+    vals = [_last_return(run, it) for run in rows.values()]
     vals = [v for v in vals if not math.isnan(v)]
     return float(np.mean(vals)) if vals else math.nan
 
