@@ -68,6 +68,8 @@ def test_gnn_variants_get_their_own_file_names(tmp_path):
     assert bench._write(rec, tmp_path).name == \
         "nvidia-h100-80gb-hbm3_CentipedeSix_nervenet_bf16x3_select_pool4096_fast_n4096_s1.json"
     assert "bf16x3_select_pool4096" in bench.render([rec])
+    rec.update(batch_mode="map")  # a lax.map record does not overwrite the vmap one
+    assert bench._write(rec, tmp_path).name.endswith("_pool4096_map_fast_n4096_s1.json")
 
 
 def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_path):

@@ -117,6 +117,9 @@ def test_batched_auto_reset_keeps_episode_statistics(centipede):
     np.testing.assert_allclose(np.asarray(s.info["episode"]["return"]), total, rtol=1e-5)
     assert not np.allclose(np.asarray(s.obs), np.asarray(s.info["final_obs"]))
     assert envs.resolve_batch_mode(envs.make("CentipedeForty"), "auto", "cpu") == "map"
+    assert envs.resolve_batch_mode(envs.make("SnakeFive"), "auto", "cpu") == "map"  # depth 5
+    assert envs.resolve_batch_mode(envs.make("SnakeFour"), "auto", "cpu") == "vmap"  # depth 4
+    assert envs.resolve_batch_mode(env, "auto", "cpu") == "vmap"  # CentipedeFour, depth 4
     assert envs.resolve_batch_mode(env, "auto", "gpu") == "vmap"
 
 

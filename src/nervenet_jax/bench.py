@@ -316,6 +316,8 @@ def variant(record: dict) -> str:
         parts.append(f"wgrad_{record['weight_grad']}")
     if record.get("reset_pool"):
         parts.append(f"pool{record['reset_pool']}")
+    if record.get("batch_mode") == "map":  # envs one at a time (deep bodies on CPU)
+        parts.append("map")
     return "_".join(parts)
 
 

@@ -12,9 +12,12 @@ import jax.numpy as jnp
 from nervenet_jax.envs.base import MjxEnv, State
 
 BATCH_MODES = ("auto", "vmap", "map")
-# On CPU, vmap over MJX's level-by-level body-tree scans collapses for deep trees
-# (docs/benchmarks.md); lax.map runs the batch one environment at a time instead.
-CPU_VMAP_MAX_DEPTH = 6
+# On CPU, vmap over MJX's level-by-level body-tree scans slows down with the tree's depth and
+# collapses for deep trees; lax.map runs the batch one environment at a time instead. Measured
+# at 32 envs (docs/benchmarks.md, session 19): vmap wins to depth 4 (SnakeFour 20k against 12k
+# env steps/s, CentipedeFour level), lax.map from depth 5 (SnakeFive 3.5k against 9.4k,
+# CentipedeSix 0.9k against 1.3k, SnakeSix 0.34k against 8.2k).
+CPU_VMAP_MAX_DEPTH = 4
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
