@@ -307,7 +307,7 @@ def test_progress_return_is_the_latest_finished_episodes():
             dict(iteration=3, episode_return=30.0), dict(iteration=4, episode_return=nan)]
     assert np.isnan(_last_return(run0, 1))
     assert _last_return(run0, 4) == 10.0
-    assert _last_return(run1, 2) != _last_return(run1, 2)  # NaN: no episode ended yet
+    assert np.isnan(_last_return(run1, 2))  # no episode ended yet
     assert _mean_return({0: run0, 1: run1}, 2) == 10.0  # run 1 has none yet: left out
     assert _mean_return({0: run0, 1: run1}, 4) == 20.0
     assert _mean_return({0: run0, 1: run1}, 3) == 20.0
