@@ -16,7 +16,8 @@ BATCH_MODES = ("auto", "vmap", "map")
 # collapses for deep trees; lax.map runs the batch one environment at a time instead. Measured
 # at 32 envs, vmap against map (docs/benchmarks.md, session 19): SnakeFour (depth 4) 16.6k
 # against 8.9k env steps/s, SnakeFive (5) 3.6k against 7.5k, CentipedeSix (5) 1.3k each,
-# SnakeSix (6) 0.36k against 4.9k. So vmap up to depth 4, lax.map from depth 5.
+# SnakeSix (6) 0.36k against 4.9k, CentipedeEight (6) 0.35k against 0.67k. So vmap up to
+# depth 4, lax.map from depth 5.
 CPU_VMAP_MAX_DEPTH = 4
 
 
