@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import gzip
 import importlib.util
+import json
 import os
 import re
 import tarfile
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -112,3 +115,27 @@ def test_profile_update_times_a_tiny_update(tmp_path):
     assert not any(k["name"] in ("while", "conditional") for k in tr["kinds"])  # containers
     with gzip.open(times["update_hlo"], "rt") as f:
         assert "HloModule" in f.read()
+
+
+def test_finetune_bins_carry_gaps_and_read_both_record_kinds(tmp_path):
+    fb = _script("finetune_bins")
+    x, y = fb.carried([(2048, None), (4096, 10.0), (6144, None), (8192, 30.0)])
+    assert list(x) == [2048, 4096, 6144, 8192]
+    assert np.isnan(y[0]) and list(y[1:]) == [10.0, 10.0, 30.0]
+    # bins of 5,000 steps: [0, 5000) holds 2048 (nan) and 4096 (10); [5000, 10000) 10 and 30
+    assert fb.bins(x, y, 5000, 10000) == [10.0, 20.0]
+    record = {"seeds": [0, 1], "rows": [{"scheme": "nervenet", "target": "CentipedeTen",
+                                          "finetune": {"curve": [], "curves": [
+                                              [(2048, 1.0)], [(2048, 3.0)]], "seeds": [0, 1],
+                                              "scratch_curve": [(2048, -5.0)]}}]}
+    (tmp_path / "transfer.json").write_text(json.dumps(record))
+    families = fb.record_curves(tmp_path / "transfer.json")
+    assert [len(seeds) for _, seeds in families] == [2, 1]
+    assert "from scratch" in families[1][0] and families[0][1][1][0] == "seed1"
+    run = tmp_path / "scratch"
+    (run / "seed0").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"config": {"env": "SnakeSix", "model": "mlp"}}))
+    (run / "seed0" / "metrics.jsonl").write_text(
+        '{"env_steps": 2048, "episode_return": 2.0}\n{"env_steps": 4096, "episode_return": 4.0}\n')
+    [(label, [(seed, xs, ys)])] = fb.record_curves(run)
+    assert label.startswith("mlp from scratch on SnakeSix") and list(ys) == [2.0, 4.0]
