@@ -64,7 +64,7 @@ def record_curves(path: Path) -> list[tuple[str, list[tuple[str, np.ndarray, np.
             if f"{prefix}curve" not in ft:
                 continue
             curves = ft.get(f"{prefix}curves") or [ft[f"{prefix}curve"]]
-            seeds = ft.get(f"{prefix}seeds") or record.get("seeds") or [0]
+            seeds = ft.get(f"{prefix}seeds") or record.get("seeds") or ["?"]
             label = f"{row['scheme']} {kind} on {row['target']} ({path.name})"
             out.append((label, [(f"seed{s}", *carried(c)) for s, c in zip(seeds, curves)]))
     return out

@@ -7,10 +7,12 @@ import importlib.util
 import json
 import os
 import re
+import sys
 import tarfile
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -139,3 +141,50 @@ def test_finetune_bins_carry_gaps_and_read_both_record_kinds(tmp_path):
         '{"env_steps": 2048, "episode_return": 2.0}\n{"env_steps": 4096, "episode_return": 4.0}\n')
     [(label, [(seed, xs, ys)])] = fb.record_curves(run)
     assert label.startswith("mlp from scratch on SnakeSix") and list(ys) == [2.0, 4.0]
+
+
+def _one_seed_table(seed: int, reward: float, curve: list, with_seeds: bool = True) -> dict:
+    row = {"target": "CentipedeTen", "scheme": "treenet", "reward_mean": reward,
+           "length_mean": 10.0 * seed, "env": "CentipedeTen", "deterministic": False,
+           "finetune": {"curve": curve, "curves": [curve], "seeds": [seed]}}
+    table = {"source": "CentipedeSix", "model": "treenet", "profile": "faithful",
+             "episodes": 10, "rows": [row, {"target": "CentipedeTen", "scheme": "random",
+                                            "reward_mean": -30.0}]}
+    if with_seeds:
+        table["seeds"] = [seed]
+    else:  # an older record: one curve, no seeds
+        row["finetune"] = {"curve": curve}
+    return table
+
+
+def test_merge_transfer_tables_is_one_multi_seed_table(tmp_path, monkeypatch):
+    from nervenet_jax.transfer import merge_tables
+
+    a = _one_seed_table(1, 30.0, [(2048, 1.0), (4096, 5.0), (6144, 9.0)], with_seeds=False)
+    b = _one_seed_table(0, 10.0, [(2048, None), (4096, 3.0)])
+    for k, t in enumerate((a, b)):
+        (tmp_path / f"t{k}.json").write_text(json.dumps(t))
+    merge = _script("merge_transfer")
+    out = str(tmp_path / "m.json")
+    monkeypatch.setattr(sys, "argv", ["merge", str(tmp_path / "t0.json"), "--out", out])
+    with pytest.raises(SystemExit, match="--missing-seed"):
+        merge.main()
+    monkeypatch.setattr(sys, "argv", ["merge", str(tmp_path / "t0.json"),
+                                      str(tmp_path / "t1.json"), "--out", out,
+                                      "--missing-seed", "1"])
+    merge.main()
+    merged = json.loads((tmp_path / "m.json").read_text())
+    assert merged["seeds"] == [1, 0]
+    row, rand = merged["rows"]
+    assert row["reward_mean"] == 20.0 and row["reward_seed_std"] == 10.0
+    assert [r["seed"] for r in row["per_seed"]] == [1, 0] and row["length_mean"] == 5.0
+    ft = row["finetune"]
+    assert ft["seeds"] == [1, 0] and len(ft["curves"]) == 2 and len(ft["curve"]) == 2
+    # the mean leaves out a run without a return yet: 1.0 alone, then (5 + 3) / 2
+    assert [y for _, y in ft["curve"]] == [1.0, 4.0] and rand["reward_mean"] == -30.0
+    b["seeds"] = [1]
+    with pytest.raises(ValueError, match="repeat"):
+        merge_tables([dict(a, seeds=[1]), b])
+    with pytest.raises(ValueError, match="different 'source'"):
+        merge_tables([dict(a, seeds=[2]), dict(b, source="CentipedeFour")])
+

@@ -182,6 +182,62 @@ def _mean_row(results: list[dict[str, Any]], labels: list[int]) -> dict[str, Any
     return row
 
 
+def _seed_rows(row: dict[str, Any], labels: list[int]) -> list[dict[str, Any]]:
+    """A row's per-seed evaluations (a one-seed row is its own)."""
+    if "per_seed" in row:
+        return [dict(r) for r in row["per_seed"]]
+    own = {k: v for k, v in row.items() if k not in ("target", "scheme", "finetune")}
+    return [dict(own, seed=labels[0])]
+
+
+def merge_tables(tables: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One table from transfer tables of other seeds of the same source and model (separate
+    processes, each ``run`` with its own ``seeds``): zero-shot rows averaged over all seeds as
+    ``run`` does, fine-tuning curves concatenated and their mean recomputed (the from-scratch
+    curves kept only where every table has them)."""
+    if not tables:
+        raise ValueError("merge_tables needs at least one transfer table")
+    first = tables[0]
+    for t in tables[1:]:
+        for key in ("source", "model", "profile", "episodes"):
+            if t[key] != first[key]:
+                raise ValueError(f"cannot merge transfer tables with different {key!r}: "
+                                 f"{first[key]!r} and {t[key]!r}; merge runs of one source")
+    labels = [s for t in tables for s in t["seeds"]]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"seeds {labels} repeat across the tables; merge disjoint seeds only")
+    keys = [[(r["target"], r["scheme"]) for r in t["rows"]] for t in tables]
+    if any(k != keys[0] for k in keys):
+        raise ValueError("the tables have different rows (targets or models); run the same "
+                         "--to and --models for every seed")
+    rows = []
+    for i, (target, scheme) in enumerate(keys[0]):
+        parts = [t["rows"][i] for t in tables]
+        if scheme == "random":  # the same random baseline in each table: keep the first
+            rows.append(dict(parts[0]))
+            continue
+        evals = [r for p, t in zip(parts, tables, strict=True) for r in _seed_rows(p, t["seeds"])]
+        row = {"target": target, "scheme": scheme,
+               **_mean_row([{k: v for k, v in r.items() if k != "seed"} for r in evals],
+                           labels)}
+        fts = [p.get("finetune") for p in parts]
+        if all(fts):
+            merged = {}
+            for prefix in ("", "scratch_"):
+                if not all(f"{prefix}curve" in f for f in fts):
+                    continue
+                per_run = [c for f in fts for c in (f.get(f"{prefix}curves")
+                                                    or [f[f"{prefix}curve"]])]
+                runs = {k: [{"env_steps": x, "episode_return": math.nan if y is None else y}
+                            for x, y in c] for k, c in enumerate(per_run)}
+                n = min(len(c) for c in runs.values())
+                runs = {k: rs[:n] for k, rs in runs.items()}
+                merged.update(_curves(runs, labels, prefix))
+            row["finetune"] = merged
+        rows.append(row)
+    return dict(first, seeds=labels, rows=rows)
+
+
 def load_sources(source: str, seeds: str | Sequence[int] | None = None
                  ) -> tuple[list[checkpoint.Checkpoint], list[int]]:
     """The checkpoints to transfer and their seed labels: the best one of ``source``
