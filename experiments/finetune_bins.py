@@ -26,13 +26,9 @@ from nervenet_jax.plotting import curve, read_metrics
 
 
 def carried(points: list) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, return) of one ``transfer.json`` curve, gaps (None) carried forward."""
-    xs, ys, last = [], [], math.nan
-    for x, y in points:
-        last = last if y is None else float(y)
-        xs.append(float(x))
-        ys.append(last)
-    return np.array(xs), np.array(ys)
+    """(steps, return) of one ``transfer.json`` curve, gaps (None) carried forward by
+    ``plotting.curve``, as the plot draws them."""
+    return curve([{"env_steps": x, "episode_return": y} for x, y in points], "episode_return")
 
 
 def bins(x: np.ndarray, y: np.ndarray, width: float, total: float) -> list[float]:
