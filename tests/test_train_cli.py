@@ -23,7 +23,7 @@ def vmapped():
     rows, snapshots = [], []
     cfg = dataclasses.replace(TINY, checkpoint_every=2)
     train = make_train(cfg, lambda run, it, m: rows.append((run, it, m)),
-                       on_params=lambda run, it, p, s: snapshots.append((run, it, p, s)))
+                       on_params=lambda run, it, p, s, o: snapshots.append((run, it, p, s)))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     base = Hyper.from_config(TINY)
     hyper = Hyper(*(jnp.full((3,), x) for x in base[:-1]), run=jnp.arange(3))
@@ -188,9 +188,16 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "resuming" in out and "settings changed from the checkpoint's: learning_rate" in out
     assert "-> 1e-12" in out and "value function" not in out
+    # Adam's moments carry over; the changed learning rate restarts at its new value
+    assert "learning rate restarted at 1e-12" in out and "KL coefficient 0." in out
     for s in (0, 1):
         before, after = checkpoint.load(run / f"seed{s}"), checkpoint.load(more / f"seed{s}")
         assert after.meta["env_steps"] == 384 and after.config.total_steps == 128
+        # 2 + 1 iterations of 1 epoch x 2 minibatches: the step count went on from 4 to 6
+        counts = [int(x) for x in jax.tree_util.tree_leaves(after.optimizer.opt_state)
+                  if np.ndim(x) == 0 and np.issubdtype(np.asarray(x).dtype, np.integer)]
+        assert counts and set(counts) == {6}
+        assert float(after.optimizer.lr) <= 1.5e-12  # adapted from 1e-12, not the old rate
         lines = (more / f"seed{s}" / "metrics.jsonl").read_text().splitlines()
         rows = [json.loads(x) for x in lines]
         assert [r["env_steps"] for r in rows] == [384]
@@ -200,6 +207,44 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
     assert main(["train", "--resume", str(run), "--env", "SnakeFour", "--out",
                  str(tmp_path / "x")]) == 2
     assert "nervenet-jax transfer" in capsys.readouterr().err
+
+
+def test_checkpoint_keeps_the_optimiser_and_resume_picks_what_carries_over(tmp_path):
+    from nervenet_jax.ppo import init_stats
+    from nervenet_jax.runner import resume_start
+    from nervenet_jax.train import OptimizerState, make_optimizer, make_setup, stack_inits
+
+    setup = make_setup(TINY)
+    params = setup.network.init(jax.random.PRNGKey(0))
+    stats = init_stats(setup.padded.observation_size)
+    opt_state = make_optimizer(TINY).init(params)
+    # a moment that is not zero, to see it come back
+    opt_state = jax.tree_util.tree_map(lambda x: x + 0.25 if x.dtype == jnp.float32 else x + 7,
+                                       opt_state)
+    opt = OptimizerState(opt_state, jnp.float32(2.5e-5), jnp.float32(0.4))
+    checkpoint.save(tmp_path / "new", TINY, params, stats, optimizer=opt, seed=0)
+    checkpoint.save(tmp_path / "old", TINY, params, stats, seed=0)
+    new, old = checkpoint.load(tmp_path / "new"), checkpoint.load(tmp_path / "old")
+    assert old.optimizer is None
+    for a, b in zip(jax.tree_util.tree_leaves(opt), jax.tree_util.tree_leaves(new.optimizer),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
+    # the same settings: the adapted learning rate and KL coefficient go on
+    start, note = resume_start(TINY, new)
+    assert float(start.optimizer.lr) == pytest.approx(2.5e-5) and "adapted" in note
+    assert float(start.optimizer.kl_coef) == pytest.approx(0.4)
+    # a new learning rate or schedule restarts the rate; new KL settings restart the coefficient
+    start, note = resume_start(dataclasses.replace(TINY, lr_schedule="linear", kl_target=0.002),
+                               new)
+    assert float(start.optimizer.lr) == pytest.approx(TINY.learning_rate)
+    assert float(start.optimizer.kl_coef) == pytest.approx(TINY.kl_coef) and "restarted" in note
+    assert jax.tree_util.tree_leaves(start.optimizer.opt_state)[0] is not None
+    start, note = resume_start(TINY, old)
+    assert start.optimizer is None and "afresh" in note
+    with pytest.raises(ValueError, match="optimiser state"):
+        stack_inits([resume_start(TINY, new)[0], resume_start(TINY, old)[0]])
+    both = stack_inits([resume_start(TINY, new)[0]] * 2)
+    assert both.optimizer.lr.shape == (2,)
 
 
 def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):

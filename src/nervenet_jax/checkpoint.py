@@ -3,6 +3,9 @@
 A checkpoint is a single ``checkpoint.npz`` (NumPy arrays by pytree path plus a JSON ``meta``
 entry), written to a temporary file and renamed into place, so an interrupted run never leaves
 a half-written checkpoint. Loading rebuilds the network from the stored config and fills it.
+Checkpoints written by training also hold the optimiser's state (Adam's moments, the adapted
+learning rate and KL coefficient), so that a resumed run goes on where it stopped; older ones
+without it still load (``Checkpoint.optimizer`` is then None).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from nervenet_jax.ppo import RunningStats
-from nervenet_jax.train import TrainConfig, make_setup
+from nervenet_jax.train import OptimizerState, TrainConfig, make_optimizer, make_setup
 
 FILENAME = "checkpoint.npz"
 FORMAT_VERSION = 1
@@ -32,6 +35,7 @@ class Checkpoint(NamedTuple):
     params: Any
     obs_stats: RunningStats
     meta: dict[str, Any]
+    optimizer: OptimizerState | None = None
 
 
 def _path_key(path: tuple) -> str:
@@ -44,13 +48,17 @@ def _flatten(prefix: str, tree: Any) -> dict[str, np.ndarray]:
 
 
 def save(directory: str | os.PathLike, config: TrainConfig, params: Any,
-         obs_stats: RunningStats, graph: dict | None = None, **extra: Any) -> Path:
-    """Write ``directory/checkpoint.npz`` atomically; returns its path."""
+         obs_stats: RunningStats, graph: dict | None = None,
+         optimizer: OptimizerState | None = None, **extra: Any) -> Path:
+    """Write ``directory/checkpoint.npz`` atomically (with ``optimizer``, for resuming, when
+    given); returns its path."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMAT_VERSION, "config": config.to_dict(), "graph": graph, **extra}
     arrays = {**_flatten("params", params), **_flatten("obs_stats", obs_stats._asdict()),
               "meta": np.array(json.dumps(meta))}
+    if optimizer is not None:
+        arrays.update(_flatten("optimizer", optimizer._asdict()))
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     target = out / FILENAME
@@ -115,7 +123,12 @@ def load(path: str | os.PathLike) -> Checkpoint:
     params = _fill(template, "params", arrays, file)
     stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
                             for k in RunningStats._fields})
-    return Checkpoint(config, params, stats, meta)
+    optimizer = None
+    if any(k.startswith("optimizer/") for k in arrays):
+        opt_template = OptimizerState(make_optimizer(config).init(template), jnp.float32(0),
+                                      jnp.float32(0))
+        optimizer = OptimizerState(**_fill(opt_template._asdict(), "optimizer", arrays, file))
+    return Checkpoint(config, params, stats, meta, optimizer)
 
 
 def seed_files(path: str | os.PathLike) -> dict[int, Path]:

@@ -105,7 +105,7 @@ def _changed_settings(old: TrainConfig, new: TrainConfig) -> dict[str, tuple[Any
 def cmd_train(args: argparse.Namespace) -> int:
     import jax
 
-    from nervenet_jax.runner import load_resume, run_training
+    from nervenet_jax.runner import load_resume, resume_start, run_training
 
     backend = jax.default_backend()
     resume = None
@@ -121,6 +121,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                   + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in changed.items())
                   + (" (the value function was trained under the old discount/reward scale)"
                      if {"gamma", "reward_scale"} & changed.keys() else ""))
+        for s, ck in resume.items():
+            print(f"  seed {s}: {resume_start(cfg, ck)[1]}")
     else:
         cfg = config_from_args(args, backend)
         seeds = _seeds(args.seeds or "0")
@@ -329,8 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "or with --resume every seed of that run)")
     t.add_argument("--out", help="run directory (default runs/ENV-MODEL-TIME)")
     t.add_argument("--resume", metavar="RUN_DIR", help="continue the seeds of this run from their "
-                   "checkpoints for --total-steps more steps (its config unless flags override; "
-                   "the optimiser starts afresh)")
+                   "checkpoints for --total-steps more steps (its config unless flags override), "
+                   "with the optimiser's state where the checkpoints hold it")
     t.add_argument("--no-progress", action="store_true", help="print lines, no progress bar")
     add_config_flags(t)
     t.set_defaults(fn=cmd_train)

@@ -16,6 +16,8 @@ import numpy as np
 from nervenet_jax import checkpoint
 from nervenet_jax.train import (
     Hyper,
+    Init,
+    OptimizerState,
     TrainConfig,
     make_setup,
     make_train,
@@ -94,7 +96,7 @@ def finalize(out: str | Path) -> int | None:
     if not scored:
         return None
     _, ck = max(scored, key=lambda x: x[0])
-    checkpoint.save(out / "best", ck.config, ck.params, ck.obs_stats,
+    checkpoint.save(out / "best", ck.config, ck.params, ck.obs_stats, optimizer=ck.optimizer,
                     **{k: v for k, v in ck.meta.items() if k not in ("format", "config")})
     return ck.meta.get("seed")
 
@@ -110,6 +112,35 @@ def load_resume(path: str | Path, seeds: Sequence[int] | None = None
         raise ValueError(f"{path} holds no seed<k>/{checkpoint.FILENAME}: resume takes a run "
                          "directory written by 'nervenet-jax train'")
     return checkpoint.load_seeds(path, seeds)
+
+
+def resume_start(config: TrainConfig, ck: checkpoint.Checkpoint) -> tuple[Init, str]:
+    """Where a seed resumed from ``ck`` under ``config`` starts, and a line saying what of the
+    optimiser carries over.
+
+    Adam's moments and step count carry over whenever the checkpoint holds them. The adapted
+    learning rate carries over unless ``config`` changes the learning rate or its schedule
+    (a new one then starts from ``config.learning_rate``), and so does the KL coefficient
+    unless the KL settings change. Checkpoints written before optimiser states were kept
+    start the optimiser afresh.
+    """
+    old, opt = ck.config, ck.optimizer
+    if opt is None:
+        return Init(ck.params, ck.obs_stats), ("the checkpoint holds no optimiser state "
+                                               "(written by an older version): the optimiser "
+                                               "starts afresh")
+    keep_lr = (config.lr_schedule == old.lr_schedule == "adaptive"
+               and config.learning_rate == old.learning_rate)
+    keep_kl = (config.adaptive_kl_coef == old.adaptive_kl_coef
+               and (config.kl_target, config.kl_coef) == (old.kl_target, old.kl_coef))
+    lr = opt.lr if keep_lr else jnp.float32(config.learning_rate)
+    kl_coef = opt.kl_coef if keep_kl else jnp.float32(config.kl_coef)
+    note = ("optimiser state restored: Adam's moments, "
+            + (f"the adapted learning rate {float(lr):.3g}" if keep_lr
+               else f"learning rate restarted at {float(lr):.3g} (its settings changed)")
+            + ", " + (f"KL coefficient {float(kl_coef):.3g}" if keep_kl
+                      else f"KL coefficient restarted at {float(kl_coef):.3g}"))
+    return Init(ck.params, ck.obs_stats, OptimizerState(opt.opt_state, lr, kl_coef)), note
 
 
 def _check_resumable(config: TrainConfig, setup: Any, resume: dict) -> None:
@@ -135,11 +166,12 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     ``train.runs_batching``), write metrics and checkpoints to ``out``.
 
     ``resume`` (seed -> checkpoint, see ``load_resume``) continues those seeds from their
-    parameters and observation normaliser for ``config.total_steps`` more steps; the optimiser
-    state starts afresh, and reported env steps count on from the checkpoint's. Returns the
-    compile time, the wall time and, per seed, the final metrics. With ``keep_snapshots`` every
-    periodic checkpoint is also kept as ``seed<k>/snapshots/step<env steps>/`` (for studying
-    how transfer changes along training), not only overwritten.
+    parameters, observation normaliser and optimiser state (see ``resume_start``) for
+    ``config.total_steps`` more steps; reported env steps count on from the checkpoint's.
+    Returns the compile time, the wall time and, per seed, the final metrics. With
+    ``keep_snapshots`` every periodic checkpoint is also kept as
+    ``seed<k>/snapshots/step<env steps>/`` (for studying how transfer changes along training),
+    not only overwritten.
     """
     config.validate()
     seeds = list(seeds)
@@ -166,7 +198,8 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         """Env steps of ``seed`` after ``iterations`` of this run, counting a resumed start."""
         return offsets.get(seed, 0) + iterations * config.steps_per_iteration
 
-    def snapshot(run: int, iteration: int, params: Any, stats: Any) -> None:
+    def snapshot(run: int, iteration: int, params: Any, stats: Any,
+                 optimizer: OptimizerState) -> None:
         """A periodic checkpoint of one seed, so a run stopped early still leaves its policy."""
         if out_dir is None:
             return
@@ -176,8 +209,8 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         if keep_snapshots:
             folders.append(out_dir / f"seed{seed}" / "snapshots" / f"step{steps:010d}")
         for folder in folders:
-            checkpoint.save(folder, config, params, stats, graph=graph, seed=seed,
-                            final_return=recent_return(writer.rows.get(seed, [])),
+            checkpoint.save(folder, config, params, stats, graph=graph, optimizer=optimizer,
+                            seed=seed, final_return=recent_return(writer.rows.get(seed, [])),
                             env_steps=steps, partial=True, device=device, **extra)
 
     train = make_train(config, writer, setup, on_params=snapshot)
@@ -186,7 +219,7 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
                       else jax.random.PRNGKey(s) for s in seeds])
     args: tuple = (keys, Hyper.per_run(config, len(seeds)))
     if resume is not None:
-        args += (stack_inits([(resume[s].params, resume[s].obs_stats) for s in seeds]),)
+        args += (stack_inits([resume_start(config, resume[s])[0] for s in seeds]),)
     t0 = time.perf_counter()
     compiled = jax.jit(over_runs(train, batching)).lower(*args).compile()
     compile_s = time.perf_counter() - t0
@@ -203,17 +236,22 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     for k, s in enumerate(seeds):
         params = jax.tree_util.tree_map(lambda x, k=k: x[k], state.params)
         stats = jax.tree_util.tree_map(lambda x, k=k: x[k], state.obs_stats)
+        optimizer = jax.tree_util.tree_map(
+            lambda x, k=k: x[k], OptimizerState(state.opt_state, state.lr, state.kl_coef))
         final = recent_return(writer.rows.get(s, []))
-        finals[s] = {"final_return": final, "params": params, "obs_stats": stats}
+        finals[s] = {"final_return": final, "params": params, "obs_stats": stats,
+                     "optimizer": optimizer}
         if out_dir is not None:
-            checkpoint.save(out_dir / f"seed{s}", config, params, stats, graph=graph, seed=s,
-                            final_return=final, env_steps=steps_done(s, config.num_iterations),
-                            device=device, **extra)
+            checkpoint.save(out_dir / f"seed{s}", config, params, stats, graph=graph,
+                            optimizer=optimizer, seed=s, final_return=final,
+                            env_steps=steps_done(s, config.num_iterations), device=device,
+                            **extra)
     best = max(seeds, key=lambda s: -math.inf if math.isnan(finals[s]["final_return"])
                else finals[s]["final_return"])
     if out_dir is not None:
         checkpoint.save(out_dir / "best", config, finals[best]["params"],
-                        finals[best]["obs_stats"], graph=graph, seed=best,
+                        finals[best]["obs_stats"], graph=graph,
+                        optimizer=finals[best]["optimizer"], seed=best,
                         final_return=finals[best]["final_return"],
                         env_steps=steps_done(best, config.num_iterations), **extra)
         summary = {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best,

@@ -193,13 +193,37 @@ class Hyper(NamedTuple):
                    run=jnp.arange(runs, dtype=jnp.int32))
 
 
-def stack_inits(inits: Sequence[tuple[Any, RunningStats]]) -> tuple[Any, RunningStats]:
-    """``(params, obs_stats)`` starting points of several runs as one batch for ``vmap(train)``."""
+class OptimizerState(NamedTuple):
+    """Where the optimiser of a run stands: Adam's moments and step count (``opt_state``), and
+    the learning rate and KL coefficient as the adaptive schedules left them."""
+
+    opt_state: Any
+    lr: jax.Array
+    kl_coef: jax.Array
+
+
+class Init(NamedTuple):
+    """Where a run starts: parameters and observation normaliser (fine-tuning), and to continue
+    a run where it stopped also its ``OptimizerState`` (None: the optimiser starts afresh)."""
+
+    params: Any
+    obs_stats: RunningStats
+    optimizer: OptimizerState | None = None
+
+
+def stack_inits(inits: Sequence[Init | tuple[Any, RunningStats]]) -> Init:
+    """Starting points (``Init`` or ``(params, obs_stats)``) of several runs as one batch for
+    ``vmap(train)``; either every run carries an optimiser state or none does."""
+    starts = [Init(*x) for x in inits]
+    with_opt = [x.optimizer is not None for x in starts]
+    if any(with_opt) and not all(with_opt):
+        raise ValueError("some starting points carry an optimiser state and some do not; give "
+                         "all of them one (resume) or none (fine-tune from parameters)")
+
     def stack(*xs):
         return jnp.stack(xs)
 
-    return (jax.tree_util.tree_map(stack, *[p for p, _ in inits]),
-            jax.tree_util.tree_map(stack, *[s for _, s in inits]))
+    return jax.tree_util.tree_map(stack, *starts)
 
 
 class TrainState(NamedTuple):
@@ -329,7 +353,7 @@ def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
 
 
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
-ParamsCallback = Callable[[int, int, Any, RunningStats], None]
+ParamsCallback = Callable[[int, int, Any, RunningStats, OptimizerState], None]
 
 
 def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
@@ -338,9 +362,9 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
     """A pure ``train(key, hyper=None, init=None) -> (final TrainState, metrics per iteration)``.
 
     ``callback(run, iteration, metrics)`` is called on the host after every iteration (once per
-    seed under ``vmap``); ``on_params(run, iteration, params, obs_stats)`` every
-    ``config.checkpoint_every`` iterations (periodic checkpoints); ``hyper`` (a ``Hyper``)
-    overrides scalar hyperparameters.
+    seed under ``vmap``); ``on_params(run, iteration, params, obs_stats, optimizer)`` every
+    ``config.checkpoint_every`` iterations (periodic checkpoints, ``optimizer`` an
+    ``OptimizerState`` to resume from); ``hyper`` (a ``Hyper``) overrides scalar hyperparameters.
     """
     setup = setup or make_setup(config)
     cfg, net, benv = setup.config, setup.network, setup.batched
@@ -401,7 +425,9 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         # ``i`` is the scan index, never batched by vmap, so this stays a real branch.
         jax.lax.cond((i + 1) % cfg.checkpoint_every == 0,
                      lambda: jax.debug.callback(_params_callback(on_params), hyper.run,
-                                                ts.iteration, ts.params, ts.obs_stats),
+                                                ts.iteration, ts.params, ts.obs_stats,
+                                                OptimizerState(ts.opt_state, ts.lr,
+                                                               ts.kl_coef)),
                      lambda: None)
 
     def iteration(ts: TrainState, hyper: Hyper, pool: Any) -> tuple[TrainState, dict]:
@@ -426,18 +452,23 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         return ts, metrics
 
     def train(key: jax.Array, hyper: Hyper | None = None,
-              init: tuple[Any, RunningStats] | None = None) -> tuple[TrainState, dict]:
-        """One run from ``key``; ``init=(params, obs_stats)`` fine-tunes from a checkpoint."""
+              init: Init | tuple[Any, RunningStats] | None = None) -> tuple[TrainState, dict]:
+        """One run from ``key``; ``init`` (an ``Init`` or ``(params, obs_stats)``) starts from a
+        checkpoint, with its optimiser state when it carries one."""
         hyper = hyper if hyper is not None else Hyper.from_config(cfg)
+        init = None if init is None else Init(*init)
         k_init, k_env, k_train = jax.random.split(key, 3)
-        params = net.init(k_init) if init is None else init[0]
+        params = net.init(k_init) if init is None else init.params
         env_state, pool = benv.begin(k_env, n_envs, cfg.reset_pool)
         opt_state = optimizer.init(params)
         ts = TrainState(params, opt_state, init_stats(setup.padded.observation_size), env_state,
                         k_train, jnp.float32(cfg.kl_coef), jnp.float32(hyper.learning_rate),
                         jnp.int32(0))
         if init is not None:
-            ts = ts._replace(obs_stats=init[1])
+            ts = ts._replace(obs_stats=init.obs_stats)
+            if init.optimizer is not None:
+                ts = ts._replace(opt_state=init.optimizer.opt_state, lr=init.optimizer.lr,
+                                 kl_coef=init.optimizer.kl_coef)
         elif cfg.normalize_observations:
             ts = ts._replace(obs_stats=update_stats(ts.obs_stats, env_state.obs))
 
@@ -472,8 +503,8 @@ def _episode_metrics(traj: Transition) -> dict[str, jax.Array]:
 
 
 def _params_callback(on_params: ParamsCallback) -> Callable:
-    def host(run, it, params, stats):
-        on_params(int(run), int(it), params, stats)
+    def host(run, it, params, stats, optimizer):
+        on_params(int(run), int(it), params, stats, optimizer)
 
     return host
 
