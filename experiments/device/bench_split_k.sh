@@ -2,10 +2,7 @@
 # Device call (issue 4): the split-K weight gradient against the plain dot, CentipedeSix `fast`
 # at 4096 envs (docs/benchmarks.md, session 16), then the update's trace if time is left.
 #   carry [".whls"]; BENCH_S caps the bench, PROFILE_IF_BEFORE (s) skips the trace when late.
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
-    --target /tmp/site .whls/*.whl && export PYTHONPATH=/tmp/site:$PWD/src || exit
-export PYTHONUNBUFFERED=1
-nvidia-smi --query-gpu=name,memory.total --format=csv
+source experiments/device/setup.sh
 mkdir -p "$OUT/bench" "$OUT/profile"
 timeout "${BENCH_S:-380}" python3 experiments/benchmark.py --envs CentipedeSix --models nervenet \
     --profiles fast --num-envs 4096 --seeds 1 --prop-steps 2 --message-passing dense \

@@ -1,0 +1,6 @@
+# Sourced by the device scripts: install the carried wheels (.whls/, experiments/device/slim_wheels.py)
+# and put them and src/ on the path; prints the card so every record's log names it.
+python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
+    --target /tmp/site .whls/*.whl && export PYTHONPATH=/tmp/site:$PWD/src || exit
+export PYTHONUNBUFFERED=1
+nvidia-smi --query-gpu=name,memory.total --format=csv
