@@ -43,6 +43,14 @@ def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "",
             "snapshots": snapshots}
 
 
+# session 18: directed edge types (separate message functions down and up the tree), which
+# lifted every Snake zero-shot row above the paper; the same question for CentipedeSix and
+# CentipedeFour (one torso between two others appears only beyond four)
+DIRECTED = [job(e, "nervenet", steps, tag="-small-directed", snapshots=True,
+                **dict(SMALL, reset_pool=256, message_passing="dense", matmul_precision="bf16x3",
+                       edge_direction="directed"))
+            for e, steps in (("CentipedeSix", 5e6), ("CentipedeFour", 5e6))]
+
 PLANS = {
     "tiny": [job("SnakeThree", "nervenet", 4096, seeds=(0, 1), num_envs=8, unroll_length=16,
                  max_episode_steps=20, checkpoint_every=4),
@@ -85,13 +93,8 @@ PLANS = {
                                 tag="-small-seeds3to7", snapshots=True,
                                 **dict(SMALL, reset_pool=256, message_passing="dense",
                                        matmul_precision="bf16x3"))],
-    # session 18: directed edge types (separate message functions down and up the tree), which
-    # lifted every Snake zero-shot row above the paper; the same question for CentipedeFour
-    # (one torso between two others appears only beyond four) and CentipedeSix
-    "centipede-directed": [job(e, "nervenet", steps, tag="-small-directed", snapshots=True,
-                               **dict(SMALL, reset_pool=256, message_passing="dense",
-                                      matmul_precision="bf16x3", edge_direction="directed"))
-                           for e, steps in (("CentipedeSix", 5e6), ("CentipedeFour", 5e6))],
+    "centipede-directed": DIRECTED,
+    "six-directed": DIRECTED[:1],  # the CentipedeSix job alone, the card to itself
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

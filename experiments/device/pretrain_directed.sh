@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# Device call (issue 5): directed NerveNet on CentipedeSix and CentipedeFour, 5M steps x 3 seeds,
-# two jobs side by side; finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
+# Device call (issue 5): directed NerveNet, 5M steps x 3 seeds. PLAN six-directed (default):
+# CentipedeSix alone on the card; centipede-directed: CentipedeSix and CentipedeFour side by side.
+# Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
-python3 experiments/pretrain.py --plan centipede-directed --out "$OUT" \
-    --deadline-s "${DEADLINE:-520}" --parallel 2 --mem-fraction 0.45 2>&1 \
+if [ "${PLAN:-six-directed}" = six-directed ]; then jobs=(--parallel 1 --mem-fraction 0.9)
+else jobs=(--parallel 2 --mem-fraction 0.45); fi
+python3 experiments/pretrain.py --plan "${PLAN:-six-directed}" --out "$OUT" \
+    --deadline-s "${DEADLINE:-520}" "${jobs[@]}" 2>&1 \
     | grep -v "Failed to import warp" | tee "$OUT/pretrain.log"
