@@ -17,6 +17,13 @@ def centipede():
     return env, jax.jit(env.reset), jax.jit(env.step)
 
 
+@pytest.fixture(scope="module")
+def fast_centipede():
+    """CentipedeFour under the ``fast`` profile: the wrapper tests do not depend on the
+    integrator, and Euler compiles several times faster than RK4 on CPU."""
+    return envs.make("CentipedeFour", max_steps=MAX_STEPS, profile="fast")
+
+
 def test_registry():
     names = envs.names()
     for n in (
@@ -97,12 +104,12 @@ def test_nonfinite_state_terminates_and_never_leaks_nan(centipede):
     assert bool(s.terminated)
     assert float(s.metrics["nonfinite"]) == 1.0
     assert np.all(np.isfinite(np.asarray(s.obs))) and np.isfinite(float(s.reward))
-    s = step(s, jnp.full(env.action_size, jnp.nan))  # NaN actions are treated as zero
+    s = step(s, jnp.full(env.action_size, jnp.nan, jnp.float32))  # NaN actions are treated as zero
     assert np.all(np.isfinite(np.asarray(s.obs)))
 
 
-def test_batched_auto_reset_keeps_episode_statistics(centipede):
-    env = centipede[0]
+def test_batched_auto_reset_keeps_episode_statistics(fast_centipede):
+    env = fast_centipede
     benv = envs.Batched(envs.AutoReset(env), "vmap")
     reset, step = jax.jit(benv.reset), jax.jit(benv.step)
     s = reset(jax.random.split(jax.random.PRNGKey(0), 3))
@@ -123,8 +130,8 @@ def test_batched_auto_reset_keeps_episode_statistics(centipede):
     assert envs.resolve_batch_mode(env, "auto", "gpu") == "vmap"
 
 
-def test_batched_auto_reset_from_a_pool(centipede):
-    env = centipede[0]
+def test_batched_auto_reset_from_a_pool(fast_centipede):
+    env = fast_centipede
     benv = envs.Batched(envs.AutoReset(env), "vmap")
     s, pool = jax.jit(benv.begin, static_argnums=(1, 2))(jax.random.PRNGKey(1), 5, 2)
     pool_qpos = np.asarray(pool.data.qpos)

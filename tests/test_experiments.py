@@ -188,3 +188,19 @@ def test_merge_transfer_tables_is_one_multi_seed_table(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="different 'source'"):
         merge_tables([dict(a, seeds=[2]), dict(b, source="CentipedeFour")])
 
+
+
+def test_pick_checkpoints_lists_candidates_from_a_step_and_picks_per_seed(tmp_path):
+    pick = _script("pick_checkpoints")
+    for seed in (0, 1):
+        for step in (1_000_000, 2_048_000, 3_072_000):
+            (tmp_path / f"seed{seed}" / "snapshots" / f"step{step:010d}").mkdir(parents=True)
+    cands = pick.candidates(tmp_path, 2_000_000)
+    assert list(cands) == ["seed0", "seed1"]
+    assert [p.name for p in cands["seed0"]] == ["seed0", "step0002048000", "step0003072000"]
+    scores = {str(p): {"reward_mean": float(i)} for i, p in enumerate(cands["seed0"])}
+    scores |= {str(p): {"reward_mean": -float(i)} for i, p in enumerate(cands["seed1"])}
+    assert pick.pick(scores, cands) == {"seed0": str(cands["seed0"][2]),
+                                        "seed1": str(tmp_path / "seed1")}
+    with pytest.raises(ValueError, match="no seed"):
+        pick.candidates(tmp_path / "seed0", 0)

@@ -16,12 +16,15 @@ from nervenet_jax.train import Hyper
 TINY = TrainConfig(env="SnakeThree", model="nervenet", total_steps=3 * 8 * 16, num_envs=8,
                    unroll_length=16, num_minibatches=2, update_epochs=2, prop_steps=2,
                    profile="fast", max_episode_steps=20)
+# The programs that do not test resets restart episodes from a pool of start states: without
+# the reset's sampling and forward pass in the step, the program compiles faster on CPU.
+POOLED = dataclasses.replace(TINY, reset_pool=4)
 
 
 @pytest.fixture(scope="module")
 def vmapped():
     rows, snapshots = [], []
-    cfg = dataclasses.replace(TINY, checkpoint_every=2)
+    cfg = dataclasses.replace(POOLED, checkpoint_every=2)
     train = make_train(cfg, lambda run, it, m: rows.append((run, it, m)),
                        on_params=lambda run, it, p, s, o: snapshots.append((run, it, p, s)))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
@@ -64,7 +67,7 @@ def test_same_seed_same_result_other_seed_differs(vmapped):
 
 
 def test_learning_rate_sweep_by_vmap():
-    cfg = dataclasses.replace(TINY, model="mlp", lr_schedule="constant", total_steps=128)
+    cfg = dataclasses.replace(POOLED, model="mlp", lr_schedule="constant", total_steps=128)
     train = make_train(cfg)
     base = Hyper.from_config(cfg)
     lrs = jnp.array([0.0, 1e-3])
@@ -78,7 +81,7 @@ def test_learning_rate_sweep_by_vmap():
 
 def test_treenet_trains_with_a_reset_pool():
     # 20-step episodes in 48 steps per env: each env restarts twice, from the pool of 4 starts
-    cfg = dataclasses.replace(TINY, model="treenet", total_steps=3 * 8 * 16, reset_pool=4)
+    cfg = dataclasses.replace(POOLED, model="treenet", total_steps=3 * 8 * 16)
     state, metrics = jax.jit(make_train(cfg))(jax.random.PRNGKey(0))
     assert np.all(np.isfinite(np.asarray(metrics["loss"])))
     assert float(np.asarray(metrics["episodes"]).sum()) == 2 * cfg.num_envs
@@ -152,7 +155,8 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
     args = ["train", "--env", "SnakeThree", "--model", "nervenet", "--seeds", "0,1",
             "--total-steps", "256", "--num-envs", "8", "--unroll-length", "16",
             "--num-minibatches", "2", "--update-epochs", "1", "--prop-steps", "2",
-            "--profile", "fast", "--max-episode-steps", "20", "--out", str(run), "--no-progress"]
+            "--profile", "fast", "--max-episode-steps", "20", "--reset-pool", "4", "--out",
+            str(run), "--no-progress"]
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "compiled the whole training program" in out
