@@ -104,7 +104,8 @@ def test_nonfinite_state_terminates_and_never_leaks_nan(centipede):
     assert bool(s.terminated)
     assert float(s.metrics["nonfinite"]) == 1.0
     assert np.all(np.isfinite(np.asarray(s.obs))) and np.isfinite(float(s.reward))
-    s = step(s, jnp.full(env.action_size, jnp.nan, jnp.float32))  # NaN actions are treated as zero
+    # NaN actions are treated as zero (float32, as the other actions: a weak type would recompile)
+    s = step(s, jnp.full(env.action_size, jnp.nan, jnp.float32))
     assert np.all(np.isfinite(np.asarray(s.obs)))
 
 

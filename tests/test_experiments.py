@@ -189,7 +189,6 @@ def test_merge_transfer_tables_is_one_multi_seed_table(tmp_path, monkeypatch):
         merge_tables([dict(a, seeds=[2]), dict(b, source="CentipedeFour")])
 
 
-
 def test_pick_checkpoints_lists_candidates_from_a_step_and_picks_per_seed(tmp_path):
     pick = _script("pick_checkpoints")
     for seed in (0, 1):
