@@ -4,8 +4,8 @@
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
-if [ "${PLAN:-six-directed}" = six-directed ]; then jobs=(--parallel 1 --mem-fraction 0.9)
-else jobs=(--parallel 2 --mem-fraction 0.45); fi
-python3 experiments/pretrain.py --plan "${PLAN:-six-directed}" --out "$OUT" \
-    --deadline-s "${DEADLINE:-520}" "${jobs[@]}" 2>&1 \
-    | grep -v "Failed to import warp" | tee "$OUT/pretrain.log"
+plan=${PLAN:-six-directed}
+if [ "$plan" = six-directed ]; then share=(--parallel 1 --mem-fraction 0.9)
+else share=(--parallel 2 --mem-fraction 0.45); fi
+python3 experiments/pretrain.py --plan "$plan" --out "$OUT" --deadline-s "${DEADLINE:-520}" \
+    "${share[@]}" 2>&1 | grep -v "Failed to import warp" | tee "$OUT/pretrain.log"
