@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
+import jax
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# For the programs a test runs only a few steps of: XLA's CPU backend without LLVM's
+# optimisation passes compiles a third faster (CpCentipedeSix's step 52 -> 40 s, a tiny vmapped
+# training program 62 -> 40 s) and runs slower, so training runs of real length keep the default.
+QUICK_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 
 
 def gymnasium_assets() -> Path | None:
@@ -22,6 +28,12 @@ def gymnasium_assets() -> Path | None:
 @pytest.fixture(scope="session")
 def root() -> Path:
     return ROOT
+
+
+@pytest.fixture(scope="session")
+def quick_jit():
+    """``jax.jit`` for programs that run briefly: cheaper to compile, slower to run."""
+    return functools.partial(jax.jit, compiler_options=QUICK_COMPILE)
 
 
 os.environ.setdefault("MPLBACKEND", "Agg")

@@ -17,7 +17,7 @@ def records(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
     plan = bench.BenchPlan(envs=("SnakeThree",), models=("mlp",), profiles=("fast",),
                            num_envs=(2,), seeds=(1, 2), unroll_length=4, iterations=1,
-                           raw_steps=4)
+                           raw_steps=4, reset_pool=2)
     return bench.run(plan, out), out
 
 
@@ -25,14 +25,14 @@ def test_one_record_per_configuration_written_as_json(records):
     recs, out = records
     assert [(r["model"], r["seeds"]) for r in recs] == [("mlp", 1), ("mlp", 2)]
     files = sorted(out.glob("*.json"))
-    assert [p.name.endswith(f"_SnakeThree_mlp_fast_n2_s{s}.json") for p, s in
+    assert [p.name.endswith(f"_SnakeThree_mlp_pool2_fast_n2_s{s}.json") for p, s in
             zip(files, (1, 2), strict=True)] == [True, True]
     for rec, path in zip(recs, files, strict=True):
         assert json.loads(path.read_text()) == rec
         for field in FIELDS[:-1]:
             assert rec[field] is not None, field
         assert rec["raw_env_steps_per_s"] > 0 and rec["train_env_steps_per_s"] > 0
-        assert rec["compile_s"] > 0 and rec["unroll_length"] == 4
+        assert rec["compile_s"] > 0 and rec["unroll_length"] == 4 and rec["reset_pool"] == 2
 
 
 def test_multi_seed_record_has_its_wall_ratio(records):
@@ -43,13 +43,27 @@ def test_multi_seed_record_has_its_wall_ratio(records):
     assert table.count("\n") == 3 and "SnakeThree" in table
 
 
-def test_raw_steps_zero_times_training_alone(tmp_path):
+def test_raw_steps_zero_times_training_alone(tmp_path, monkeypatch):
+    """The grid's bookkeeping without raw stepping; ``training`` itself runs in ``records``."""
+    calls = []
+
+    def training(cfg, seeds):
+        calls.append((cfg.env, cfg.model, cfg.num_envs, cfg.reset_pool, seeds))
+        return {"train_env_steps_per_s": 100.0, "compile_s": 2.0, "train_wall_s": 0.5}
+
+    def no_raw(*args, **kwargs):
+        raise AssertionError("raw_steps=0 must not step the envs")
+
+    monkeypatch.setattr(bench, "training", training)
+    monkeypatch.setattr(bench, "raw_stepping", no_raw)
     plan = bench.BenchPlan(envs=("SnakeThree",), models=("mlp",), profiles=("fast",),
                            num_envs=(2,), seeds=(1,), unroll_length=4, iterations=1,
-                           raw_steps=0)
+                           raw_steps=0, reset_pool=2)
     (rec,) = bench.run(plan, tmp_path)
+    assert calls == [("SnakeThree", "mlp", 2, 2, 1)]
     assert rec["raw_env_steps_per_s"] is None and "train_over_raw" not in rec
-    assert rec["train_env_steps_per_s"] > 0 and rec["compile_s"] > 0
+    assert rec["train_env_steps_per_s"] == 100.0 and rec["compile_s"] == 2.0
+    assert json.loads(next(tmp_path.glob("*.json")).read_text()) == rec
     assert "SnakeThree" in bench.render([rec])
     with pytest.raises(ValueError, match="measures nothing"):
         bench.run(bench.BenchPlan(raw_steps=0, skip_train=True), None)

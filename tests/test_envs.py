@@ -12,16 +12,19 @@ MAX_STEPS = 4
 
 
 @pytest.fixture(scope="module")
-def centipede():
+def centipede(quick_jit):
     env = envs.make("CentipedeFour", max_steps=MAX_STEPS)
-    return env, jax.jit(env.reset), jax.jit(env.step)
+    return env, quick_jit(env.reset), quick_jit(env.step)
 
 
 @pytest.fixture(scope="module")
-def fast_centipede():
-    """CentipedeFour under the ``fast`` profile: the wrapper tests do not depend on the
-    integrator, and Euler compiles several times faster than RK4 on CPU."""
-    return envs.make("CentipedeFour", max_steps=MAX_STEPS, profile="fast")
+def batched(quick_jit):
+    """A vmapped, auto-reset CentipedeFour under the ``fast`` profile (the wrapper tests do not
+    depend on the integrator, and Euler compiles several times faster than RK4 on CPU), with
+    its reset and step compiled once for both wrapper tests."""
+    env = envs.make("CentipedeFour", max_steps=MAX_STEPS, profile="fast")
+    benv = envs.Batched(envs.AutoReset(env), "vmap")
+    return env, benv, quick_jit(benv.reset), quick_jit(benv.step)
 
 
 def test_registry():
@@ -109,10 +112,8 @@ def test_nonfinite_state_terminates_and_never_leaks_nan(centipede):
     assert np.all(np.isfinite(np.asarray(s.obs)))
 
 
-def test_batched_auto_reset_keeps_episode_statistics(fast_centipede):
-    env = fast_centipede
-    benv = envs.Batched(envs.AutoReset(env), "vmap")
-    reset, step = jax.jit(benv.reset), jax.jit(benv.step)
+def test_batched_auto_reset_keeps_episode_statistics(batched):
+    env, _, reset, step = batched
     s = reset(jax.random.split(jax.random.PRNGKey(0), 3))
     assert s.obs.shape == (3, 97)
     total = np.zeros(3)
@@ -131,12 +132,18 @@ def test_batched_auto_reset_keeps_episode_statistics(fast_centipede):
     assert envs.resolve_batch_mode(env, "auto", "gpu") == "vmap"
 
 
-def test_batched_auto_reset_from_a_pool(fast_centipede):
-    env = fast_centipede
-    benv = envs.Batched(envs.AutoReset(env), "vmap")
-    s, pool = jax.jit(benv.begin, static_argnums=(1, 2))(jax.random.PRNGKey(1), 5, 2)
+def test_batched_auto_reset_from_a_pool(batched, quick_jit):
+    env, benv, reset, step = batched
+    # ``begin(key, 5, 3)`` draws a pool of 3 fresh states and starts 5 envs from it. Here the
+    # pool comes from the reset compiled for the test above, cut to the wrapped env's own view
+    # (what ``begin``'s pool holds), and the 5 envs start from it as ``begin`` starts them.
+    starts, shaped = jax.eval_shape(lambda k: benv.begin(k, 5, 3), jax.random.PRNGKey(0))
+    fresh3 = reset(jax.random.split(jax.random.PRNGKey(1), 3))
+    pool = fresh3.replace(info={k: fresh3.info[k] for k in ("steps", "x_start")})
+    assert jax.tree_util.tree_structure(pool) == jax.tree_util.tree_structure(shaped)
+    assert pool.obs.shape == shaped.obs.shape == (3, 97) and starts.obs.shape == (5, 97)
+    s = quick_jit(benv.start_from)(pool, jax.random.split(jax.random.PRNGKey(2), 5))
     pool_qpos = np.asarray(pool.data.qpos)
-    assert pool_qpos.shape[0] == 2
 
     def from_pool(qpos) -> bool:
         return all(np.any(np.all(pool_qpos == q, axis=-1)) for q in np.asarray(qpos))
@@ -145,7 +152,6 @@ def test_batched_auto_reset_from_a_pool(fast_centipede):
     fresh, no_pool = jax.eval_shape(lambda k: benv.begin(k, 3), jax.random.PRNGKey(0))
     assert no_pool is None and fresh.obs.shape == (3, 97)
     assert np.all(np.asarray(s.info["episode_length"]) == 0)
-    step = jax.jit(benv.step)
     actions = jnp.zeros((5, env.action_size))
     s = step(s, actions, pool)
     assert not from_pool(s.data.qpos)  # one step moves every env off its start
@@ -189,12 +195,12 @@ def _progress(env, m, d):
 
 
 @pytest.mark.parametrize("name", ["CentipedeFour", "CpCentipedeSix", "SnakeThree"])
-def test_parity_with_c_mujoco(name, centipede):
+def test_parity_with_c_mujoco(name, centipede, quick_jit):
     env = centipede[0] if name == "CentipedeFour" else envs.make(name)
     reset, step = (
         (centipede[1], centipede[2])
         if name == "CentipedeFour"
-        else (jax.jit(env.reset), jax.jit(env.step))
+        else (quick_jit(env.reset), quick_jit(env.step))
     )
     s = reset(jax.random.PRNGKey(3))
     rng = np.random.default_rng(0)

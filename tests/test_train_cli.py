@@ -22,7 +22,7 @@ POOLED = dataclasses.replace(TINY, reset_pool=4)
 
 
 @pytest.fixture(scope="module")
-def vmapped():
+def vmapped(quick_jit):
     rows, snapshots = [], []
     cfg = dataclasses.replace(POOLED, checkpoint_every=2)
     train = make_train(cfg, lambda run, it, m: rows.append((run, it, m)),
@@ -30,7 +30,7 @@ def vmapped():
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     base = Hyper.from_config(TINY)
     hyper = Hyper(*(jnp.full((3,), x) for x in base[:-1]), run=jnp.arange(3))
-    state, metrics = jax.jit(jax.vmap(train))(keys, hyper)
+    state, metrics = quick_jit(jax.vmap(train))(keys, hyper)
     jax.block_until_ready(state.params)
     return state, metrics, rows, snapshots
 
@@ -66,23 +66,23 @@ def test_same_seed_same_result_other_seed_differs(vmapped):
     assert any(not np.allclose(x[0], x[2]) for x in leaves)
 
 
-def test_learning_rate_sweep_by_vmap():
+def test_learning_rate_sweep_by_vmap(quick_jit):
     cfg = dataclasses.replace(POOLED, model="mlp", lr_schedule="constant", total_steps=128)
     train = make_train(cfg)
     base = Hyper.from_config(cfg)
     lrs = jnp.array([0.0, 1e-3])
     hyper = Hyper(lrs, *(jnp.full((2,), x) for x in base[1:-1]), run=jnp.arange(2))
     keys = jnp.stack([jax.random.PRNGKey(0)] * 2)
-    state, metrics = jax.jit(jax.vmap(train))(keys, hyper)
+    state, metrics = quick_jit(jax.vmap(train))(keys, hyper)
     w = state.params["policy"][0]["w"]
     assert not np.allclose(w[0], w[1])
     np.testing.assert_allclose(np.asarray(metrics["learning_rate"][:, 0]), [0.0, 1e-3])
 
 
-def test_treenet_trains_with_a_reset_pool():
+def test_treenet_trains_with_a_reset_pool(quick_jit):
     # 20-step episodes in 48 steps per env: each env restarts twice, from the pool of 4 starts
     cfg = dataclasses.replace(POOLED, model="treenet", total_steps=3 * 8 * 16)
-    state, metrics = jax.jit(make_train(cfg))(jax.random.PRNGKey(0))
+    state, metrics = quick_jit(make_train(cfg))(jax.random.PRNGKey(0))
     assert np.all(np.isfinite(np.asarray(metrics["loss"])))
     assert float(np.asarray(metrics["episodes"]).sum()) == 2 * cfg.num_envs
 
@@ -136,7 +136,8 @@ def test_evaluation_backends_agree(vmapped):
     params = jax.tree_util.tree_map(lambda x: x[2], state.params)
     stats = jax.tree_util.tree_map(lambda x: x[2], state.obs_stats)
     ck = checkpoint.Checkpoint(TINY, params, stats, {})
-    policy = evaluate.policy_for(ck, "SnakeFour", profile="faithful", max_steps=10)
+    # ``fast`` (Euler) on both backends: the faithful physics' parity is test_envs' part
+    policy = evaluate.policy_for(ck, "SnakeFour", profile="fast", max_steps=10)
     on_c = evaluate.rollout_mujoco(policy, 3, deterministic=True, seed=5)
     run = evaluate.make_rollout(policy, 3, deterministic=True)
     on_mjx = run(jax.random.PRNGKey(5), policy.params, policy.obs_stats)
@@ -336,7 +337,7 @@ def test_vmapped_finetune_reports_the_seeds_mean(root):
     out = finetune(ckpts, "SnakeFour", None, 256, 0, None, labels=[0, 1], log=lines.append,
                    batching="vmap", overrides={"num_envs": 8, "unroll_length": 16,
                                                "num_minibatches": 2, "update_epochs": 1,
-                                               "max_episode_steps": 20})
+                                               "max_episode_steps": 20, "reset_pool": 4})
     assert "2 run(s) x 2 iterations of 128 steps, vmapped" in lines[0]
     last = next(x for x in lines if "iteration 2/2" in x)
     mean = float(re.search(r"256 steps per run, mean return (-?\d+\.\d)", last).group(1))
@@ -368,7 +369,8 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
             "--max-steps", "5", "--out", str(tmp_path), "--finetune-steps", "256",
             "--finetune-num-envs", "8", "--finetune-unroll-length", "16",
             "--finetune-num-minibatches", "2", "--finetune-update-epochs", "1",
-            "--finetune-max-episode-steps", "20", "--seeds", "0,2", "--scratch"]
+            "--finetune-max-episode-steps", "20", "--finetune-reset-pool", "4", "--seeds",
+            "0,2", "--scratch"]
     assert main(argv) == 0
     err = capsys.readouterr().err  # progress lines on stderr, the table on stdout
     assert "[transfer] zero-shot SnakeFour nervenet seed 2: reward" in err
@@ -405,6 +407,7 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     for seed in (0, 2):
         tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet" / f"seed{seed}")
         assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8
+        assert tuned.config.reset_pool == 4  # a fine-tuning flag, not the checkpoint's 0
         assert tuned.meta["seed"] == seed and tuned.meta["source"] == "SnakeThree"
     with pytest.raises(SystemExit) as err:  # the network's shape is not a fine-tuning flag
         main(argv[:-1] + ["--finetune-hidden", "32"])
