@@ -11,8 +11,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # For the programs a test runs only a few steps of: XLA's CPU backend without LLVM's
-# optimisation passes compiles a third faster (CpCentipedeSix's step 52 -> 40 s, a tiny vmapped
-# training program 62 -> 40 s) and runs slower, so training runs of real length keep the default.
+# optimisation passes compiles a quarter to a third faster (CpCentipedeSix's step 52 -> 40 s, a
+# tiny vmapped training program 62 -> 40 s) but runs slower (a 40k-step training test 56 -> 94 s),
+# so training runs of real length keep the default.
 QUICK_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 
 
