@@ -138,8 +138,7 @@ def test_batched_auto_reset_from_a_pool(batched, quick_jit):
     # pool comes from the reset compiled for the test above, cut to the wrapped env's own view
     # (what ``begin``'s pool holds), and the 5 envs start from it as ``begin`` starts them.
     starts, shaped = jax.eval_shape(lambda k: benv.begin(k, 5, 3), jax.random.PRNGKey(0))
-    fresh3 = reset(jax.random.split(jax.random.PRNGKey(1), 3))
-    pool = fresh3.replace(info={k: fresh3.info[k] for k in ("steps", "x_start")})
+    pool = envs.wrappers._inner(reset(jax.random.split(jax.random.PRNGKey(1), 3)))
     assert jax.tree_util.tree_structure(pool) == jax.tree_util.tree_structure(shaped)
     assert pool.obs.shape == shaped.obs.shape == (3, 97) and starts.obs.shape == (5, 97)
     s = quick_jit(benv.start_from)(pool, jax.random.split(jax.random.PRNGKey(2), 5))
