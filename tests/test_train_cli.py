@@ -189,7 +189,8 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
     # parameters stay where they were, and the step count goes on from 256
     more = tmp_path / "more"
     assert main(["train", "--resume", str(run), "--total-steps", "128", "--learning-rate",
-                 "1e-12", "--out", str(more), "--no-progress"]) == 0
+                 "1e-12", "--checkpoint-every", "1", "--keep-snapshots", "--out", str(more),
+                 "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "resuming" in out and "settings changed from the checkpoint's: learning_rate" in out
     assert "-> 1e-12" in out and "value function" not in out
@@ -203,6 +204,9 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
                   if np.ndim(x) == 0 and np.issubdtype(np.asarray(x).dtype, np.integer)]
         assert counts and set(counts) == {6}
         assert float(after.optimizer.lr) <= 1.5e-12  # adapted from 1e-12, not the old rate
+        # --keep-snapshots: the periodic checkpoint is also kept under its step count
+        snap = checkpoint.load(more / f"seed{s}" / "snapshots" / "step0000000384")
+        assert snap.meta["env_steps"] == 384
         lines = (more / f"seed{s}" / "metrics.jsonl").read_text().splitlines()
         rows = [json.loads(x) for x in lines]
         assert [r["env_steps"] for r in rows] == [384]
@@ -271,6 +275,8 @@ def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):
 @pytest.mark.parametrize("argv,message", [
     (["train", "--total-steps", "0"], "total_steps must be positive"),
     (["train", "--env", "Nope"], "known environments"),
+    (["train", "--env", "SnakeThree", "--checkpoint-every", "0", "--keep-snapshots"],
+     "pass --checkpoint-every N"),
     (["train", "--num-envs", "6", "--unroll-length", "3", "--num-minibatches", "4"],
      "divisible"),
     (["evaluate", "/no/such/run"], "no checkpoint found"),

@@ -126,6 +126,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     else:
         cfg = config_from_args(args, backend)
         seeds = _seeds(args.seeds or "0")
+    if args.keep_snapshots and not cfg.checkpoint_every:
+        raise ValueError("--keep-snapshots keeps the periodic checkpoints: pass "
+                         "--checkpoint-every N as well")
     out = Path(args.out or f"runs/{cfg.env}-{cfg.model}-{time.strftime('%Y%m%d-%H%M%S')}")
     print(f"nervenet-jax train on {jax.devices()[0].device_kind} ({backend}), seeds {seeds}")
     print(json.dumps(cfg.to_dict(), indent=None))
@@ -150,7 +153,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     def on_compiled(seconds: float) -> None:
         print(f"compiled the whole training program in {seconds:.1f} s", flush=True)
 
-    result = run_training(cfg, seeds, out, on_row, on_compiled, resume=resume)
+    result = run_training(cfg, seeds, out, on_row, on_compiled, resume=resume,
+                          keep_snapshots=args.keep_snapshots)
     if bar is not None:
         bar.close()
     finals = {s: round(v["final_return"], 2) for s, v in result["seeds"].items()}
@@ -333,6 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", metavar="RUN_DIR", help="continue the seeds of this run from their "
                    "checkpoints for --total-steps more steps (its config unless flags override), "
                    "with the optimiser's state where the checkpoints hold it")
+    t.add_argument("--keep-snapshots", action="store_true", help="keep every periodic "
+                   "checkpoint as seed<k>/snapshots/step<env steps>/, not only the latest "
+                   "(needs --checkpoint-every)")
     t.add_argument("--no-progress", action="store_true", help="print lines, no progress bar")
     add_config_flags(t)
     t.set_defaults(fn=cmd_train)
