@@ -25,9 +25,9 @@ VARIANTS: dict[str, PhysicsProfile] = {
 }
 
 
-def score(ckpt_dir: Path, episodes: int, seed: int) -> dict[str, dict[str, float]]:
-    """Per variant, ``evaluate``'s summary of ``ckpt_dir`` on its own body (C MuJoCo)."""
-    ckpt = checkpoint.load(ckpt_dir)
+def score(ckpt_path: Path, episodes: int, seed: int) -> dict[str, dict[str, float]]:
+    """Per variant, ``evaluate``'s summary of ``ckpt_path`` on its own body (C MuJoCo)."""
+    ckpt = checkpoint.load(ckpt_path)
     out = {}
     for name, profile in VARIANTS.items():
         policy = evaluate.policy_for(ckpt, profile=profile)
@@ -43,14 +43,15 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
-    seeds = sorted(args.run.glob("seed*")) or [args.run]
+    found = checkpoint.seed_files(args.run)
+    seeds = {f"seed{k}": found[k] for k in sorted(found)} or {args.run.name: args.run}
     t0 = time.perf_counter()
     record = {"run": str(args.run), "episodes": args.episodes, "eval_seed": args.seed,
               "backend": "mujoco", "scores": {}}
-    for folder in seeds:
-        record["scores"][folder.name] = score(folder, args.episodes, args.seed)
-        print(folder.name, {k: round(v["reward_mean"], 1)
-                            for k, v in record["scores"][folder.name].items()}, flush=True)
+    for name, path in seeds.items():
+        record["scores"][name] = score(path, args.episodes, args.seed)
+        print(name, {k: round(v["reward_mean"], 1) for k, v in record["scores"][name].items()},
+              flush=True)
     record["mean"] = {name: sum(s[name]["reward_mean"] for s in record["scores"].values())
                       / len(seeds) for name in VARIANTS}
     record["wall_s"] = time.perf_counter() - t0
