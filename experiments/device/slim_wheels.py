@@ -1,10 +1,11 @@
 """Slim the GPU machine's wheels so that the working tree plus ``carry`` stays under 64 MiB.
 
 ``../shared/tools/gpu-wheels.sh`` writes about 29 MB into ``.whl/`` (mujoco, mujoco-core,
-mujoco-studio, mujoco-mjx, and viewer packages). Training and evaluation need only mujoco,
-mujoco-core and mujoco-mjx, and mjx's wheel carries about 19 MB of test models. This copies the
-three into ``.whls/`` (git-ignored through ``.git/info/exclude``), mjx without its test data:
-about 11 MB. Run from the project root after gpu-wheels.sh, then carry ``.whls``.
+mujoco-studio, mujoco-mjx, trimesh and viewer packages). Training and evaluation need only mujoco,
+mujoco-core, mujoco-mjx and trimesh (mjx 3.17 imports it at start-up), and mjx's wheel carries
+about 19 MB of test models. This copies the four into ``.whls/`` (git-ignored through
+``.git/info/exclude``), mjx without its test data: about 12 MB. Run from the project root after
+gpu-wheels.sh, then carry ``.whls``.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import sys
 import zipfile
 from pathlib import Path
 
-KEEP = ("mujoco-", "mujoco_core-")
+KEEP = ("mujoco-", "mujoco_core-", "trimesh-")
 
 
 def slim_mjx(src: Path, dst: Path) -> None:
