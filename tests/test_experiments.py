@@ -203,3 +203,23 @@ def test_pick_checkpoints_lists_candidates_from_a_step_and_picks_per_seed(tmp_pa
                                         "seed1": str(tmp_path / "seed1")}
     with pytest.raises(ValueError, match="no seed"):
         pick.candidates(tmp_path / "seed0", 0)
+
+
+def test_average_checkpoints_takes_the_mean_of_one_network_only():
+    import dataclasses
+
+    import jax
+
+    from nervenet_jax import checkpoint
+
+    avg = _script("average_checkpoints")
+    ck = checkpoint.load(ROOT / "checkpoints" / "nervenet" / "SnakeThree" / "seed0")
+    moved = ck._replace(params=jax.tree_util.tree_map(lambda x: x + 1.0, ck.params),
+                        config=dataclasses.replace(ck.config, learning_rate=1e-5))
+    mean = avg.average([ck, moved])
+    for got, want in zip(jax.tree_util.tree_leaves(mean), jax.tree_util.tree_leaves(ck.params)):
+        np.testing.assert_allclose(got, np.asarray(want) + 0.5, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="hidden"):
+        avg.average([ck, ck._replace(config=dataclasses.replace(ck.config, hidden=32))])
+    with pytest.raises(ValueError, match="at least one"):
+        avg.average([])
