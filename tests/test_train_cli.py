@@ -24,7 +24,8 @@ POOLED = dataclasses.replace(TINY, reset_pool=4)
 @pytest.fixture(scope="module")
 def vmapped(quick_jit):
     rows, snapshots = [], []
-    cfg = dataclasses.replace(POOLED, checkpoint_every=2)
+    # the first iteration fits the value function alone (value_warmup), the other two all
+    cfg = dataclasses.replace(POOLED, checkpoint_every=2, value_warmup=1)
     train = make_train(cfg, lambda run, it, m: rows.append((run, it, m)),
                        on_params=lambda run, it, p, s, o: snapshots.append((run, it, p, s)))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
@@ -57,6 +58,27 @@ def test_metrics_reach_the_host_per_seed(vmapped):
     assert np.all(np.isfinite(np.asarray(metrics["loss"])))
     assert float(metrics["env_steps"][0, -1]) == TINY.num_iterations * TINY.steps_per_iteration
     assert float(metrics["episodes"][0].sum()) > 0  # 20-step episodes end inside the run
+
+
+def test_value_warmup_holds_the_policy_and_its_schedules(vmapped):
+    _, metrics, _, _ = vmapped
+    kl, clip = np.asarray(metrics["kl"]), np.asarray(metrics["clip_fraction"])
+    assert np.all(kl[:, 0] < 1e-6) and np.all(clip[:, 0] == 0)  # iteration 1: policy held
+    assert np.all(kl[:, 1:] > 1e-6)  # then it moves
+    # held KL coefficient and adaptive learning rate: nothing moved to adapt to
+    np.testing.assert_allclose(np.asarray(metrics["kl_coef"])[:, 0], TINY.kl_coef)
+    np.testing.assert_allclose(np.asarray(metrics["learning_rate"])[:, :2], TINY.learning_rate)
+
+
+def test_hold_policy_zeroes_all_but_the_value_function():
+    from nervenet_jax.train import hold_policy
+
+    tree = {"gnn": {"w": jnp.ones(3)}, "log_std": jnp.ones(2), "value": {"w": jnp.ones(4)}}
+    held = hold_policy(tree, jnp.bool_(True))
+    assert float(held["gnn"]["w"].sum()) == 0 and float(held["log_std"].sum()) == 0
+    np.testing.assert_array_equal(held["value"]["w"], 1.0)
+    free = hold_policy(tree, jnp.bool_(False))
+    assert all(float(x.sum()) > 0 for x in jax.tree_util.tree_leaves(free))
 
 
 def test_same_seed_same_result_other_seed_differs(vmapped):
@@ -104,6 +126,7 @@ def test_invalid_configs_are_rejected_before_compiling():
                      (dict(env="Ant"), "environment"), (dict(model="random"), "random"),
                      (dict(lr_schedule="cosine"), "lr_schedule"),
                      (dict(reset_pool=-1), "reset_pool"),
+                     (dict(value_warmup=3), "value_warmup"), (dict(value_warmup=-1), "warmup"),
                      (dict(matmul_precision="tf32"), "matmul_precision"),
                      (dict(model="mlp", typed_matmul="loop"), "typed_matmul")]:
         with pytest.raises(ValueError, match=msg):

@@ -86,6 +86,10 @@ class TrainConfig:
     reset_pool: int = 0
     # host side: hand the parameters to ``on_params`` every this many iterations (0: never)
     checkpoint_every: int = 0
+    # the first this many iterations of a run (or of a resume) fit the value function alone,
+    # the policy, learning rate and KL coefficient held: a critic meeting new physics or a new
+    # body catches up before its advantages move the policy (docs/results.md, session 28)
+    value_warmup: int = 0
 
     @property
     def steps_per_iteration(self) -> int:
@@ -132,6 +136,9 @@ class TrainConfig:
             raise ValueError(f"reset_pool must be >= 0 (0: fresh resets), got {self.reset_pool}")
         if self.checkpoint_every < 0:
             raise ValueError(f"checkpoint_every must be >= 0, got {self.checkpoint_every}")
+        if not 0 <= self.value_warmup < self.num_iterations:
+            raise ValueError(f"value_warmup must be >= 0 and below the run's {self.num_iterations} "
+                             f"iterations, got {self.value_warmup}: raise total_steps or lower it")
         for name in ("total_steps", "num_envs", "unroll_length", "num_minibatches",
                      "update_epochs", "max_episode_steps", "hidden"):
             if getattr(self, name) <= 0:
@@ -311,6 +318,18 @@ def _set_lr(opt_state: Any, lr: jax.Array) -> Any:
     return (clip_state, adam_state._replace(hyperparams=hp))
 
 
+def in_value_warmup(cfg: TrainConfig, iteration: jax.Array) -> jax.Array:
+    """Whether ``iteration`` (counted from the start of this run) fits the value function alone."""
+    return jnp.asarray(iteration) < cfg.value_warmup
+
+
+def hold_policy(tree: dict[str, Any], hold: jax.Array) -> dict[str, Any]:
+    """``tree`` (gradients or updates shaped like the parameters) with every entry outside the
+    value function's (``tree["value"]``) zeroed where ``hold``."""
+    return {k: v if k == "value" else jax.tree_util.tree_map(
+        lambda x: jnp.where(hold, jnp.zeros_like(x), x), v) for k, v in tree.items()}
+
+
 def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
              optimizer: optax.GradientTransformation,
              ) -> Callable[[TrainState, Batch, Hyper], tuple[TrainState, dict]]:
@@ -321,6 +340,7 @@ def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
     """
 
     def sgd(ts: TrainState, batch: Batch, hyper: Hyper) -> tuple[TrainState, dict]:
+        warm = in_value_warmup(cfg, ts.iteration)
         loss_cfg = LossConfig(hyper.clip_eps, cfg.value_coef, hyper.entropy_coef,
                               cfg.normalize_advantages)
         grad_fn = jax.value_and_grad(
@@ -336,7 +356,9 @@ def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
             def minibatch(carry, mb):
                 params, opt_state = carry
                 (_, info), grads = grad_fn(params, mb)
+                grads = hold_policy(grads, warm)
                 updates, opt_state = optimizer.update(grads, opt_state, params)
+                updates = hold_policy(updates, warm)
                 return (optax.apply_updates(params, updates), opt_state), info
 
             return jax.lax.scan(minibatch, (params, opt_state), shuffled)
@@ -417,7 +439,9 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         elif cfg.lr_schedule == "linear":
             frac = 1.0 - (ts.iteration + 1.0) / n_iter
             lr = hyper.learning_rate * jnp.maximum(frac, 0.0)
-        return ts._replace(kl_coef=kl_coef, lr=lr)
+        warm = in_value_warmup(cfg, ts.iteration)  # the policy did not move: nothing to adapt to
+        return ts._replace(kl_coef=jnp.where(warm, ts.kl_coef, kl_coef),
+                           lr=jnp.where(warm & (cfg.lr_schedule == "adaptive"), ts.lr, lr))
 
     def snapshot(i: jax.Array, ts: TrainState, hyper: Hyper) -> None:
         if on_params is None or cfg.checkpoint_every <= 0:

@@ -30,7 +30,7 @@ def zero_shot(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, epis
 FINETUNE_FIELDS = ("num_envs", "unroll_length", "num_minibatches", "update_epochs", "gamma",
                    "gae_lambda", "clip_eps", "entropy_coef", "kl_target", "learning_rate",
                    "lr_schedule", "profile", "max_episode_steps", "batch_mode",
-                   "reset_pool", "checkpoint_every")
+                   "reset_pool", "checkpoint_every", "value_warmup")
 
 
 def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], target: str,
