@@ -20,22 +20,27 @@ from typing import Any
 import jax
 import numpy as np
 
-from nervenet_jax import checkpoint
+from nervenet_jax import checkpoint, models
+from nervenet_jax.train import TrainConfig
 
-# settings that may differ between the averaged checkpoints (they leave the network alone)
-_FREE = {"total_steps", "learning_rate", "lr_schedule", "profile", "checkpoint_every",
-         "num_envs", "reset_pool", "batch_mode"}
+
+def network_settings(config: TrainConfig) -> dict[str, Any]:
+    """The settings of ``config`` that shape the network and the observations it reads."""
+    same_values = {"matmul_precision", "typed_matmul", "layout", "weight_grad"}  # speed only
+    keep = {"env", "model", "mlp_hidden", "normalize_observations", "obs_clip",
+            *models.GNNSpec._fields} - same_values
+    return {k: v for k, v in config.to_dict().items() if k in keep}
 
 
 def average(cks: Sequence[checkpoint.Checkpoint]) -> Any:
     """The leaf-by-leaf mean of the checkpoints' parameters; ``ValueError`` unless they share
-    one network (the same config outside the training-only settings)."""
+    one network (``network_settings``); training-only settings may differ."""
     if not cks:
         raise ValueError("give at least one checkpoint to average")
-    first = {k: v for k, v in cks[0].config.to_dict().items() if k not in _FREE}
+    first = network_settings(cks[0].config)
     for ck in cks[1:]:
-        other = {k: v for k, v in ck.config.to_dict().items() if k not in _FREE}
-        diff = sorted(k for k in first if first[k] != other.get(k))
+        other = network_settings(ck.config)
+        diff = sorted(k for k in first if first[k] != other[k])
         if diff:
             raise ValueError(f"checkpoints differ in {diff}: average snapshots of one run only")
     return jax.tree_util.tree_map(lambda *xs: np.mean(np.stack(xs), axis=0),

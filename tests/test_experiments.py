@@ -219,7 +219,8 @@ def test_average_checkpoints_takes_the_mean_of_one_network_only():
     mean = avg.average([ck, moved])
     for got, want in zip(jax.tree_util.tree_leaves(mean), jax.tree_util.tree_leaves(ck.params)):
         np.testing.assert_allclose(got, np.asarray(want) + 0.5, rtol=1e-6, atol=1e-6)
-    with pytest.raises(ValueError, match="hidden"):
-        avg.average([ck, ck._replace(config=dataclasses.replace(ck.config, hidden=32))])
+    for field, value in (("hidden", 32), ("prop_steps", 3)):  # same shapes, other network
+        with pytest.raises(ValueError, match=field):
+            avg.average([ck, ck._replace(config=dataclasses.replace(ck.config, **{field: value}))])
     with pytest.raises(ValueError, match="at least one"):
         avg.average([])
