@@ -356,9 +356,11 @@ def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
             def minibatch(carry, mb):
                 params, opt_state = carry
                 (_, info), grads = grad_fn(params, mb)
-                grads = hold_policy(grads, warm)
+                if cfg.value_warmup:  # no selects in the loop of runs without a warm-up
+                    grads = hold_policy(grads, warm)
                 updates, opt_state = optimizer.update(grads, opt_state, params)
-                updates = hold_policy(updates, warm)
+                if cfg.value_warmup:
+                    updates = hold_policy(updates, warm)
                 return (optax.apply_updates(params, updates), opt_state), info
 
             return jax.lax.scan(minibatch, (params, opt_state), shuffled)
@@ -439,9 +441,12 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         elif cfg.lr_schedule == "linear":
             frac = 1.0 - (ts.iteration + 1.0) / n_iter
             lr = hyper.learning_rate * jnp.maximum(frac, 0.0)
-        warm = in_value_warmup(cfg, ts.iteration)  # the policy did not move: nothing to adapt to
-        return ts._replace(kl_coef=jnp.where(warm, ts.kl_coef, kl_coef),
-                           lr=jnp.where(warm & (cfg.lr_schedule == "adaptive"), ts.lr, lr))
+        if cfg.value_warmup:  # the policy did not move: nothing to adapt to
+            warm = in_value_warmup(cfg, ts.iteration)
+            kl_coef = jnp.where(warm, ts.kl_coef, kl_coef)
+            if cfg.lr_schedule == "adaptive":
+                lr = jnp.where(warm, ts.lr, lr)
+        return ts._replace(kl_coef=kl_coef, lr=lr)
 
     def snapshot(i: jax.Array, ts: TrainState, hyper: Hyper) -> None:
         if on_params is None or cfg.checkpoint_every <= 0:
