@@ -366,7 +366,8 @@ def test_vmapped_finetune_reports_the_seeds_mean(root):
     out = finetune(ckpts, "SnakeFour", None, 256, 0, None, labels=[0, 1], log=lines.append,
                    batching="vmap", overrides={"num_envs": 8, "unroll_length": 16,
                                                "num_minibatches": 2, "update_epochs": 1,
-                                               "max_episode_steps": 20, "reset_pool": 4})
+                                               "max_episode_steps": 20, "reset_pool": 4,
+                                               "profile": "fast", "value_warmup": 0})
     assert "2 run(s) x 2 iterations of 128 steps, vmapped" in lines[0]
     last = next(x for x in lines if "iteration 2/2" in x)
     mean = float(re.search(r"256 steps per run, mean return (-?\d+\.\d)", last).group(1))
@@ -398,8 +399,9 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
             "--max-steps", "5", "--out", str(tmp_path), "--finetune-steps", "256",
             "--finetune-num-envs", "8", "--finetune-unroll-length", "16",
             "--finetune-num-minibatches", "2", "--finetune-update-epochs", "1",
-            "--finetune-max-episode-steps", "20", "--finetune-reset-pool", "4", "--seeds",
-            "0,2", "--scratch"]
+            "--finetune-max-episode-steps", "20", "--finetune-reset-pool", "4",
+            "--finetune-profile", "fast", "--finetune-value-warmup", "0", "--seeds", "0,2",
+            "--scratch"]
     assert main(argv) == 0
     err = capsys.readouterr().err  # progress lines on stderr, the table on stdout
     assert "[transfer] zero-shot SnakeFour nervenet seed 2: reward" in err
@@ -437,6 +439,7 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
         tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet" / f"seed{seed}")
         assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8
         assert tuned.config.reset_pool == 4  # a fine-tuning flag, not the checkpoint's 0
+        assert tuned.config.profile == "fast"  # the shipped agents were last trained faithful
         assert tuned.meta["seed"] == seed and tuned.meta["source"] == "SnakeThree"
     with pytest.raises(SystemExit) as err:  # the network's shape is not a fine-tuning flag
         main(argv[:-1] + ["--finetune-hidden", "32"])
