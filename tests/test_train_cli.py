@@ -407,6 +407,12 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     assert "[transfer] zero-shot SnakeFour nervenet seed 2: reward" in err
     assert "fine-tuning and from scratch SnakeFour: 4 run(s) x 2 iterations" in err
     assert "fine-tuning and from scratch SnakeFour: done in" in err
+    # the settings line: flags marked, the others from the checkpoint's last run
+    own = checkpoint.load(ck / "seed0").config
+    assert ("fine-tuning and from scratch SnakeFour: settings profile=fast*, num_envs=8*, "
+            f"unroll_length=16*, learning_rate={own.learning_rate}, "
+            f"lr_schedule={own.lr_schedule}, gae_lambda={own.gae_lambda}, "
+            "value_warmup=0*") in err
     # iterations count from 1; on CPU the runs go one after another and each reports
     assert re.search(r"SnakeFour: iteration 2/2, run 4/4 \(seed 2 from scratch\), 256 steps, "
                      r"return -?\d+\.\d", err)  # episodes (20 steps) have ended by then

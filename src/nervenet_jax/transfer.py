@@ -16,7 +16,15 @@ import numpy as np
 
 from nervenet_jax import checkpoint, evaluate
 from nervenet_jax.ppo import init_stats
-from nervenet_jax.train import Hyper, make_setup, make_train, over_runs, runs_batching, stack_inits
+from nervenet_jax.train import (
+    Hyper,
+    TrainConfig,
+    make_setup,
+    make_train,
+    over_runs,
+    runs_batching,
+    stack_inits,
+)
 
 
 def zero_shot(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, episodes: int,
@@ -111,6 +119,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     say(f"{what} {target}: {runs} run(s) x {cfg.num_iterations} iterations of "
         f"{cfg.steps_per_iteration} steps, {together} (the first iteration includes the "
         f"compile)")
+    say(f"{what} {target}: {settings_line(cfg, overrides or {})}")
     base = jax.random.PRNGKey(seed)
     keys = jnp.stack([base if n == 1 else jax.random.fold_in(base, k) for k in range(n)])
     inits = [(p.params, p.obs_stats) for p in policies]
@@ -135,6 +144,21 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
                 "".join(json.dumps(r) + "\n" for r in rows[k]))
     say(f"{what} {target}: done in {time.perf_counter() - t0:.0f} s")
     return result
+
+
+SHOWN_SETTINGS = ("profile", "num_envs", "unroll_length", "learning_rate", "lr_schedule",
+                  "gae_lambda", "value_warmup")
+
+
+def settings_line(cfg: TrainConfig, overrides: dict[str, Any]) -> str:
+    """The fine-tuning settings a user most often needs to see, each marked where a flag set it.
+
+    The rest come from the checkpoint's config, the settings of its last training run (a
+    checkpoint resumed under ``faithful`` physics fine-tunes under ``faithful`` by default).
+    """
+    shown = ", ".join(f"{k}={getattr(cfg, k)}{'*' if k in overrides else ''}"
+                      for k in SHOWN_SETTINGS)
+    return f"settings {shown} (* set by a flag; the others are the checkpoint's, from its last run)"
 
 
 def _last_return(rows: list[dict], it: int) -> float:
