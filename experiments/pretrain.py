@@ -95,6 +95,12 @@ PLANS = {
                                        matmul_precision="bf16x3"))],
     "centipede-directed": DIRECTED,
     "six-directed": DIRECTED[:1],  # the CentipedeSix job alone, the card to itself
+    # session 33: the same with the normaliser's statistics pooled per kind (obs_norm="kind"),
+    # so a longer body's new and re-placed nodes meet the statistics their weights trained on
+    "six-directed-kind": [job("CentipedeSix", "nervenet", 5e6, tag="-small-directed-kind",
+                              snapshots=True, obs_norm="kind",
+                              **dict(SMALL, reset_pool=256, message_passing="dense",
+                                     matmul_precision="bf16x3", edge_direction="directed"))],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nervenet_jax import assets, graph, models
-from nervenet_jax.ppo import gae, init_stats, normalize, update_stats
+from nervenet_jax.ppo import gae, init_stats, normalize, pool_stats, update_stats
 
 SIX = graph.from_mjcf(assets.all_models()["CentipedeSix"])
 SIX_STAR = graph.from_mjcf(assets.all_models()["CentipedeSix"], star=True)
@@ -270,6 +270,31 @@ def test_running_statistics_match_numpy():
     np.testing.assert_allclose(s.var, both.var(0), rtol=1e-4)
     x = normalize(s, jnp.asarray(both))
     assert float(jnp.abs(x).max()) <= 5.0
+
+
+def test_statistics_pooled_by_kind_are_those_of_the_kind_as_one_stream():
+    groups = graph.observation_groups(SIX)
+    names = dict(zip(SIX.node_names, SIX.node_obs))
+    hips = [names[n][0] for n in ("lefthip_0", "lefthip_2", "lefthip_4")]
+    assert len({int(groups[i]) for i in hips}) == 1  # slot 0 of every left hip
+    assert groups[names["lefthip_0"][0]] != groups[names["righthip_1"][0]]
+    root = names["torso_0"]
+    assert len(np.unique(groups[root])) == len(root)  # the one root: each entry alone
+    rng = np.random.default_rng(0)
+    size = SIX.observation_size
+    a = rng.normal(rng.normal(size=size) * 3, rng.uniform(0.5, 2, size), (40, size))
+    b = rng.normal(rng.normal(size=size), 1.0, (60, size))
+    s = init_stats(size)
+    for x in (a, b):  # pooled after every update, as training does
+        s = pool_stats(update_stats(s, jnp.asarray(x)), groups)
+    both = np.concatenate([a, b])
+    for g in np.unique(groups):
+        cols = both[:, groups == g].ravel()
+        np.testing.assert_allclose(np.asarray(s.mean)[groups == g], cols.mean(), rtol=1e-4,
+                                   atol=1e-5)
+        np.testing.assert_allclose(np.asarray(s.var)[groups == g], cols.var(), rtol=1e-4)
+    with pytest.raises(ValueError, match="groups has shape"):
+        pool_stats(s, groups[:-1])
 
 
 def test_runs_batched_by_map_equal_vmapped_runs():

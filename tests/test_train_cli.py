@@ -101,12 +101,24 @@ def test_learning_rate_sweep_by_vmap(quick_jit):
     np.testing.assert_allclose(np.asarray(metrics["learning_rate"][:, 0]), [0.0, 1e-3])
 
 
-def test_treenet_trains_with_a_reset_pool(quick_jit):
+def test_treenet_trains_with_a_reset_pool_and_kind_pooled_statistics(quick_jit):
+    from nervenet_jax.graph import observation_groups
+    from nervenet_jax.train import make_setup
+
     # 20-step episodes in 48 steps per env: each env restarts twice, from the pool of 4 starts
-    cfg = dataclasses.replace(POOLED, model="treenet", total_steps=3 * 8 * 16)
+    cfg = dataclasses.replace(POOLED, model="treenet", total_steps=3 * 8 * 16, obs_norm="kind")
     state, metrics = quick_jit(make_train(cfg))(jax.random.PRNGKey(0))
     assert np.all(np.isfinite(np.asarray(metrics["loss"])))
     assert float(np.asarray(metrics["episodes"]).sum()) == 2 * cfg.num_envs
+    setup = make_setup(cfg)
+    groups = observation_groups(setup.graph, setup.padded.observation_size)
+    mean, var = np.asarray(state.obs_stats.mean), np.asarray(state.obs_stats.var)
+    shared = [g for g in np.unique(groups) if (groups == g).sum() > 1]
+    assert shared, "SnakeThree's pods share no kind"
+    for g in shared:  # one mean and variance per kind and slot, and a moving one
+        np.testing.assert_allclose(mean[groups == g], mean[groups == g][0], rtol=1e-6)
+        np.testing.assert_allclose(var[groups == g], var[groups == g][0], rtol=1e-6)
+    assert np.ptp(var[[g for g in groups if g in shared]]) > 0
 
 
 def test_short_run_improves_the_return():
@@ -125,7 +137,7 @@ def test_invalid_configs_are_rejected_before_compiling():
                      (dict(num_minibatches=3), "divisible"), (dict(model="gpt"), "model"),
                      (dict(env="Ant"), "environment"), (dict(model="random"), "random"),
                      (dict(lr_schedule="cosine"), "lr_schedule"),
-                     (dict(reset_pool=-1), "reset_pool"),
+                     (dict(reset_pool=-1), "reset_pool"), (dict(obs_norm="node"), "obs_norm"),
                      (dict(value_warmup=3), "value_warmup"), (dict(value_warmup=-1), "warmup"),
                      (dict(matmul_precision="tf32"), "matmul_precision"),
                      (dict(model="mlp", typed_matmul="loop"), "typed_matmul")]:

@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Device call (issue 5): directed NerveNet, 5M steps x 3 seeds. PLAN six-directed (default):
-# CentipedeSix alone on the card; centipede-directed: CentipedeSix and CentipedeFour side by side.
+# CentipedeSix alone on the card; six-directed-kind: the same with per-kind normaliser statistics;
+# centipede-directed: CentipedeSix and CentipedeFour side by side.
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
 plan=${PLAN:-six-directed}
-if [ "$plan" = six-directed ]; then share=(--parallel 1 --mem-fraction 0.9)
+if [ "$plan" != centipede-directed ]; then share=(--parallel 1 --mem-fraction 0.9)
 else share=(--parallel 2 --mem-fraction 0.45); fi
 python3 experiments/pretrain.py --plan "$plan" --out "$OUT" --deadline-s "${DEADLINE:-520}" \
     "${share[@]}" 2>&1 | grep -v "Failed to import warp" | tee "$OUT/pretrain.log"

@@ -457,6 +457,20 @@ def pad(
                        observation_size=o)
 
 
+def observation_groups(graph: AgentGraph, size: int | None = None) -> np.ndarray:
+    """A group id per observation entry (``size`` of them, padding included): the same slot of
+    every node of one kind with as many entries shares a group; any other entry is alone."""
+    size = graph.observation_size if size is None else size
+    groups = -np.ones(size, np.int64)
+    keys: dict[tuple[str, int, int], int] = {}
+    for kind, obs in zip(graph.node_kinds, graph.node_obs):
+        for slot, entry in enumerate(obs):
+            groups[entry] = keys.setdefault((kind, len(obs), slot), len(keys))
+    alone = groups < 0
+    groups[alone] = len(keys) + np.arange(int(alone.sum()))
+    return groups
+
+
 def pad_observation(obs: jnp.ndarray, size: int) -> jnp.ndarray:
     """Zero-pad the last axis of a flat observation to ``size`` entries."""
     extra = size - obs.shape[-1]

@@ -20,10 +20,19 @@ import optax
 from nervenet_jax import envs, models
 from nervenet_jax import graph as graph_lib
 from nervenet_jax.models import distribution
-from nervenet_jax.ppo import LossConfig, RunningStats, gae, init_stats, normalize, update_stats
+from nervenet_jax.ppo import (
+    LossConfig,
+    RunningStats,
+    gae,
+    init_stats,
+    normalize,
+    pool_stats,
+    update_stats,
+)
 from nervenet_jax.ppo.losses import Batch, ppo_loss
 
 LR_SCHEDULES = ("constant", "linear", "adaptive")
+OBS_NORMS = ("entry", "kind")
 TRAINABLE_MODELS = ("nervenet", "treenet", "mlp")
 
 
@@ -51,6 +60,10 @@ class TrainConfig:
     lr_schedule: str = "adaptive"
     max_grad_norm: float = 5.0
     normalize_observations: bool = True
+    # the normaliser's statistics: per observation entry (entry, the original's) or pooled over
+    # the nodes of one kind (kind: each slot of every node of a kind shares one mean and variance,
+    # so a body of another size meets exactly the statistics its weights were trained with)
+    obs_norm: str = "entry"
     obs_clip: float = 5.0
     normalize_advantages: bool = True
     reward_scale: float = 1.0
@@ -150,6 +163,9 @@ class TrainConfig:
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"unknown lr_schedule {self.lr_schedule!r}; choose one of "
                              f"{list(LR_SCHEDULES)}")
+        if self.obs_norm not in OBS_NORMS:
+            raise ValueError(f"unknown obs_norm {self.obs_norm!r}; choose one of "
+                             f"{list(OBS_NORMS)}")
         if self.profile not in envs.PROFILES:
             raise ValueError(f"unknown profile {self.profile!r}; choose one of "
                              f"{sorted(envs.PROFILES)}")
@@ -396,8 +412,15 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
     n_act, n_envs, n_iter = setup.env.action_size, cfg.num_envs, cfg.num_iterations
     optimizer = make_optimizer(cfg)
 
+    groups = (graph_lib.observation_groups(setup.graph, setup.padded.observation_size)
+              if cfg.obs_norm == "kind" else None)
+
     def observe(stats: RunningStats, obs: jax.Array) -> jax.Array:
         return normalize(stats, obs, cfg.obs_clip) if cfg.normalize_observations else obs
+
+    def absorb(stats: RunningStats, obs: jax.Array) -> RunningStats:
+        stats = update_stats(stats, obs)
+        return stats if groups is None else pool_stats(stats, groups)
 
     def policy_step(params, stats, obs, key):
         norm_obs = observe(stats, obs)
@@ -471,7 +494,7 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         lr_used = ts.lr
         ts = adapt(ts, info["kl"], hyper)
         if cfg.normalize_observations:
-            ts = ts._replace(obs_stats=update_stats(ts.obs_stats, traj.obs))
+            ts = ts._replace(obs_stats=absorb(ts.obs_stats, traj.obs))
         ts = ts._replace(iteration=ts.iteration + 1)
         metrics = dict(info, **_episode_metrics(traj), learning_rate=lr_used,
                        kl_coef=ts.kl_coef, env_steps=ts.iteration * cfg.steps_per_iteration,
@@ -499,7 +522,7 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
                 ts = ts._replace(opt_state=init.optimizer.opt_state, lr=init.optimizer.lr,
                                  kl_coef=init.optimizer.kl_coef)
         elif cfg.normalize_observations:
-            ts = ts._replace(obs_stats=update_stats(ts.obs_stats, env_state.obs))
+            ts = ts._replace(obs_stats=absorb(ts.obs_stats, env_state.obs))
 
         def body(t: TrainState, i: jax.Array) -> tuple[TrainState, dict]:
             t, metrics = iteration(t, hyper, pool)

@@ -6,6 +6,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 class RunningStats(NamedTuple):
@@ -29,6 +30,23 @@ def update_stats(stats: RunningStats, batch: jax.Array) -> RunningStats:
     mean = stats.mean + delta * n / total
     m2 = stats.var * stats.count + b_var * n + delta ** 2 * stats.count * n / total
     return RunningStats(mean, m2 / total, total)
+
+
+def pool_stats(stats: RunningStats, groups: np.ndarray) -> RunningStats:
+    """Every entry given the statistics of its group (``groups``: a static group id per entry).
+
+    The pooled mean and variance are those of the group's entries taken as one stream (the law
+    of total variance); pooling after every ``update_stats`` keeps them exact.
+    """
+    groups = np.asarray(groups, np.int32)
+    if groups.shape != stats.mean.shape:
+        raise ValueError(f"groups has shape {groups.shape}; the statistics have {stats.mean.shape}")
+    n = int(groups.max()) + 1
+    count = jnp.asarray(np.maximum(np.bincount(groups, minlength=n), 1), stats.mean.dtype)
+    mean = jax.ops.segment_sum(stats.mean, groups, n) / count
+    spread = stats.var + (stats.mean - mean[groups]) ** 2
+    var = jax.ops.segment_sum(spread, groups, n) / count
+    return RunningStats(mean[groups], var[groups], stats.count)
 
 
 def normalize(stats: RunningStats, obs: jax.Array, clip: float = 5.0) -> jax.Array:
