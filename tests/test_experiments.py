@@ -224,3 +224,28 @@ def test_average_checkpoints_takes_the_mean_of_one_network_only():
             avg.average([ck, ck._replace(config=dataclasses.replace(ck.config, **{field: value}))])
     with pytest.raises(ValueError, match="at least one"):
         avg.average([])
+
+
+def test_normaliser_by_position_maps_the_tail_to_the_tail():
+    pos = _script("normaliser_by_position")
+    from nervenet_jax import assets, graph
+    from nervenet_jax.ppo import RunningStats
+
+    # Six has torsos 0-2; in Eight torso 2 is a middle one and the new torso 3 is the tail
+    assert pos.source_name("body_1", 3, 4) == "body_1"
+    assert pos.source_name("body_2", 3, 4) == "body_1"
+    assert pos.source_name("body_3", 3, 4) == "body_2"
+    assert pos.source_name("lefthip_6", 3, 4) == "lefthip_4"
+    assert pos.source_name("ankle_7", 3, 4) == "ankle_5"
+    assert pos.source_name("righthip_5", 3, 4) == "righthip_3"
+    assert pos.source_name("bodyupdown_2", 3, 4) == "bodyupdown_1"
+    with pytest.raises(ValueError, match="not a Centipede node"):
+        pos.torso_index("pod_2")
+    six, eight = (graph.from_mjcf(assets.all_models()[n]) for n in ("CentipedeSix",
+                                                                     "CentipedeEight"))
+    mean = np.arange(six.observation_size, dtype=np.float32)
+    out = pos.stats_by_position(RunningStats(mean, np.ones_like(mean), np.ones(())), six, eight)
+    src = dict(zip(six.node_names, six.node_obs))
+    dst = dict(zip(eight.node_names, eight.node_obs))
+    np.testing.assert_array_equal(np.asarray(out.mean)[dst["ankle_7"]], mean[src["ankle_5"]])
+    np.testing.assert_array_equal(np.asarray(out.mean)[dst["torso_0"]], mean[src["torso_0"]])
