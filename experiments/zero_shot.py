@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import platform
 import sys
 import time
@@ -87,7 +88,8 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
     """Mean over seeds of one table cell; each seed's evaluation is cached by key.
 
     A cached evaluation is reused only for the same checkpoint file (its ``fingerprint``);
-    ``refresh`` also re-evaluates cells cached before fingerprints were recorded. With
+    ``refresh`` also re-evaluates cells cached before fingerprints were recorded; ``save(key)``
+    is called after each new evaluation. With
     ``evaluate_missing=False`` a cell not (validly) cached for every seed is None.
     """
     if column == "Random":
@@ -120,7 +122,7 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
             res.update(eval_s=time.perf_counter() - t0, checkpoint=str(path) if path else None,
                        checkpoint_sha1=sha)
             cache[key] = res
-            save()
+            save(key)
             print(f"{column:8s} {source} -> {target} ({label}): "
                   f"{res['reward_mean']:8.1f} reward, {res['length_mean']:6.1f} steps, "
                   f"{res['eval_s']:.0f} s", flush=True)
@@ -198,6 +200,23 @@ def write_block(results_md: Path, family: str, block: str, tag: str = "zero-shot
     results_md.write_text(text)
 
 
+def save_record(record: Path, family: str, cache: dict, own: set[str]) -> None:
+    """Write ``cache`` into ``record`` without undoing another run's work on the same file.
+
+    Several runs of this script may share a record (one per half of the targets). Each cell
+    this run did not evaluate itself (``own``) is taken from the file, so a cell another run
+    has just re-evaluated is not overwritten by the stale copy this run loaded at its start.
+    """
+    record.parent.mkdir(parents=True, exist_ok=True)
+    if record.exists():
+        cache.update({k: v for k, v in json.loads(record.read_text())["cells"].items()
+                      if k not in own})
+    tmp = record.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps({"family": family, "device": platform.processor()
+                               or "x86_64 cpu", "cells": cache}, indent=1))
+    tmp.replace(record)
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--family", choices=sorted(FAMILIES), required=True)
@@ -220,16 +239,11 @@ def main(argv: list[str] | None = None) -> None:
     record = Path(args.record or f"benchmarks/results/zero_shot_{args.family}.json")
     cache = json.loads(record.read_text())["cells"] if record.exists() else {}
 
-    def save() -> None:
-        """Merge into the record (another run of this script may be writing it too)."""
-        record.parent.mkdir(parents=True, exist_ok=True)
-        if record.exists():
-            cache.update({k: v for k, v in json.loads(record.read_text())["cells"].items()
-                          if k not in cache})
-        tmp = record.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"family": args.family, "device": platform.processor()
-                                   or "x86_64 cpu", "cells": cache}, indent=1))
-        tmp.replace(record)
+    own: set[str] = set()  # the cells this run evaluated
+
+    def save(key: str) -> None:
+        own.add(key)
+        save_record(record, args.family, cache, own)
 
     def refresh(column: str) -> bool:
         return args.refresh and (args.columns is None or column in args.columns.split(","))

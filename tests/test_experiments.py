@@ -69,7 +69,7 @@ def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
 
     def cell(refresh: bool = False) -> float:
         return zero_shot.evaluate_cell("NerveNet", "SnakeThree", "SnakeFour", tmp_path, 3,
-                                       cache, lambda: None, refresh)["reward"]
+                                       cache, lambda key: None, refresh)["reward"]
 
     assert cell() == 1.0 and cell() == 1.0 and len(calls) == 1  # cached
     ck.write_bytes(b"retrained")
@@ -80,8 +80,27 @@ def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     assert cell(refresh=True) == 3.0 and cell() == 3.0 and len(calls) == 3
     ck.write_bytes(b"once more")  # a column shown from the cache only: no stale cell
     assert zero_shot.evaluate_cell("NerveNet", "SnakeThree", "SnakeFour", tmp_path, 3, cache,
-                                   lambda: None, evaluate_missing=False) is None
+                                   lambda key: None, evaluate_missing=False) is None
     assert len(calls) == 3
+
+
+def test_zero_shot_runs_sharing_a_record_keep_each_others_cells(tmp_path):
+    """Two runs refreshing different cells of one record: neither undoes the other's."""
+    zero_shot = _script("zero_shot")
+    record = tmp_path / "zero_shot_snake.json"
+    stale = {"a": {"reward_mean": 0.0}, "b": {"reward_mean": 0.0}, "c": {"reward_mean": 7.0}}
+    record.write_text(json.dumps({"cells": stale}))
+    first, second = json.loads(record.read_text())["cells"], json.loads(record.read_text())["cells"]
+    first["a"] = {"reward_mean": 1.0}
+    zero_shot.save_record(record, "snake", first, {"a"})
+    second["b"] = {"reward_mean": 2.0}
+    zero_shot.save_record(record, "snake", second, {"b"})  # its stale "a" must not win
+    first["new"] = {"reward_mean": 3.0}
+    zero_shot.save_record(record, "snake", first, {"a", "new"})  # nor the first's stale "b"
+    cells = json.loads(record.read_text())["cells"]
+    assert {k: v["reward_mean"] for k, v in cells.items()} == {"a": 1.0, "b": 2.0, "c": 7.0,
+                                                               "new": 3.0}
+    assert not list(tmp_path.glob("*.tmp"))
 
 
 def test_zero_shot_block_goes_into_a_fresh_docs_folder(tmp_path):
