@@ -124,3 +124,29 @@ def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_pat
 
     assert cli.main(["bench", "--render", str(tmp_path / "pics"), "--doc", str(doc)]) == 2
     assert doc.read_text() == second
+
+
+def test_trace_scopes_splits_device_time_by_named_scope():
+    """Each traced op is charged to the named scope in its HLO name stack, its backward pass
+    marked; a scope that runs nothing gets no time."""
+    import jax
+    import jax.numpy as jnp
+
+    def f(x):
+        with jax.named_scope("cheap"):
+            y = jnp.tanh(x[:8] @ x[:, :8])
+        with jax.named_scope("costly"):
+            z = jnp.sin(x @ x) @ x @ x
+        return jnp.sum(y) + jnp.sum(z)
+
+    x = jnp.ones((192, 192))
+    compiled = jax.jit(jax.grad(f)).lower(x).compile()
+    jax.block_until_ready(compiled(x))
+    names = bench.hlo_op_names(compiled.as_text())
+    assert any("costly" in op for op in names.values())
+    r = bench.profile_scopes(compiled, x, scopes=("cheap", "costly", "absent"))
+    assert r["scopes"]["absent"] == 0.0
+    assert r["scopes"]["costly"] > r["scopes"]["cheap"] > 0.0
+    assert 0.0 < r["backward_s"]["costly"] <= r["scopes"]["costly"]
+    covered = sum(r["scopes"].values()) + r["unscoped_s"] + r["unresolved_s"]
+    assert covered == pytest.approx(r["total_s"])

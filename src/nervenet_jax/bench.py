@@ -171,25 +171,120 @@ def trace_ops(xplane: str | Path, top: int = 25) -> dict[str, Any]:
             "ops": rows(totals), "kinds": rows(kinds)}
 
 
-def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
-                 batch_mode: str = "auto", reset_pool: int = 0) -> dict[str, float]:
-    """Env steps/s under uniform random actions, and the compile time of the stepping loop.
+def hlo_op_names(hlo_text: str) -> dict[str, str]:
+    """Each instruction of a compiled module's HLO text mapped to its ``op_name`` metadata (the
+    JAX name stack); a fusion without its own takes the most common one of its fused ops."""
+    own: dict[str, str] = {}
+    calls: dict[str, str] = {}
+    in_comp: dict[str, list[str]] = {}
+    comp = ""
+    for line in hlo_text.splitlines():
+        if line and not line[0].isspace() and line.rstrip().endswith("{"):
+            head = re.match(r"(?:ENTRY\s+)?%?([\w.\-]+)", line)
+            comp = head.group(1) if head else ""
+            continue
+        m = re.match(r"\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=", line)
+        if not m:
+            continue
+        op = re.search(r'op_name="([^"]*)"', line)
+        callee = re.search(r"calls=%?([\w.\-]+)", line)
+        if op:
+            own[m.group(1)] = op.group(1)
+            in_comp.setdefault(comp, []).append(op.group(1))
+        if callee:
+            calls[m.group(1)] = callee.group(1)
+    names = dict(own)
+    for instr, callee in calls.items():
+        if instr not in names and in_comp.get(callee):
+            ops = in_comp[callee]
+            names[instr] = max(set(ops), key=ops.count)
+    return names
 
-    ``reset_pool`` > 0: episodes restart from a pool of initial states, as in training with
-    ``TrainConfig.reset_pool``.
+
+def _scope_of(op_name: str, scopes: Sequence[str]) -> tuple[str | None, bool]:
+    """The innermost of ``scopes`` in a name stack, and whether it sits under a ``transpose``
+    (a backward pass)."""
+    for part in reversed(op_name.split("/")):
+        words = re.findall(r"[\w\-]+", part)
+        for scope in scopes:
+            if scope in words:
+                return scope, "transpose" in words
+    return None, False
+
+
+def trace_scopes(xplane: str | Path, hlo_text: str, scopes: Sequence[str],
+                 top: int = 15) -> dict[str, Any]:
+    """Device time of a ``jax.profiler`` trace summed by ``jax.named_scope`` (``scopes``, e.g.
+    ``train.PHASES``): each traced op is looked up in the program's HLO text (``hlo_op_names``).
+
+    Returns ``{"total_s", "scopes": {scope: s}, "backward_s": {scope: s}, "unscoped_s",
+    "unscoped_ops": [{"name", "op_name", "total_s"}], "unresolved_s"}``: ``backward_s`` is
+    the part of each scope under a ``transpose`` (autodiff's backward pass); ``unscoped`` ops
+    have a name stack outside every scope; ``unresolved`` ones are missing from the HLO.
     """
+    totals = trace_ops(xplane, top=10 ** 9)["ops"]
+    names = hlo_op_names(hlo_text)
+    by_scope = {s: 0.0 for s in scopes}
+    backward = {s: 0.0 for s in scopes}
+    unscoped: dict[str, list] = {}
+    unresolved = 0.0
+    for row in totals:
+        op_name = names.get(row["name"].lstrip("%"))
+        if op_name is None:
+            unresolved += row["total_s"]
+            continue
+        scope, is_backward = _scope_of(op_name, scopes)
+        if scope is None:
+            entry = unscoped.setdefault(row["name"], [op_name, 0.0])
+            entry[1] += row["total_s"]
+            continue
+        by_scope[scope] += row["total_s"]
+        if is_backward:
+            backward[scope] += row["total_s"]
+    rest = sorted(unscoped.items(), key=lambda kv: -kv[1][1])
+    return {"total_s": sum(r["total_s"] for r in totals), "scopes": by_scope,
+            "backward_s": {k: v for k, v in backward.items() if v},
+            "unscoped_s": sum(v[1] for _, v in rest),
+            "unscoped_ops": [{"name": k, "op_name": v[0], "total_s": v[1]}
+                             for k, v in rest[:top]],
+            "unresolved_s": unresolved}
+
+
+def profile_scopes(compiled: Any, *args: Any, scopes: Sequence[str],
+                   top: int = 15) -> dict[str, Any]:
+    """``trace_scopes`` of one run of a compiled program (``jax.jit(f).lower(...).compile()``)
+    under ``jax.profiler``, with the wall seconds of that run."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        with jax.profiler.trace(tmp):
+            jax.block_until_ready(compiled(*args))
+        wall = time.perf_counter() - t0
+        files = sorted(Path(tmp).rglob("*.xplane.pb"))
+        if not files:
+            raise RuntimeError(f"jax.profiler wrote no trace under {tmp}")
+        return dict(trace_scopes(files[0], compiled.as_text(), scopes, top), traced_wall_s=wall)
+
+
+def raw_program(env_name: str, profile: str, num_envs: int, steps: int,
+                batch_mode: str = "auto", reset_pool: int = 0) -> tuple[Any, float, str]:
+    """The compiled raw-stepping loop (``fn(key) -> rewards``: ``steps`` env steps of
+    ``num_envs`` envs under uniform random actions), its compile seconds and batching mode."""
     env = envs.make(env_name, profile=profile)
     batched = envs.Batched(envs.AutoReset(env), batch_mode)
 
     def run(key):
         k_env, key = jax.random.split(key)
-        state, pool = batched.begin(k_env, num_envs, reset_pool)
+        with jax.named_scope("begin"):  # the scopes of train.PHASES
+            state, pool = batched.begin(k_env, num_envs, reset_pool)
 
         def body(carry, _):
             s, k = carry
             k, sub = jax.random.split(k)
             a = jax.random.uniform(sub, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
-            s = batched.step(s, a, pool)
+            with jax.named_scope("env_step"):
+                s = batched.step(s, a, pool)
             return (s, k), s.reward
 
         (_, _), rewards = jax.lax.scan(body, (state, key), None, length=steps)
@@ -197,13 +292,24 @@ def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
 
     t0 = time.perf_counter()
     fn = jax.jit(run).lower(jax.random.PRNGKey(0)).compile()
-    compile_s = time.perf_counter() - t0
+    return fn, time.perf_counter() - t0, batched.mode
+
+
+def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
+                 batch_mode: str = "auto", reset_pool: int = 0) -> dict[str, float]:
+    """Env steps/s under uniform random actions, and the compile time of the stepping loop.
+
+    ``reset_pool`` > 0: episodes restart from a pool of initial states, as in training with
+    ``TrainConfig.reset_pool``.
+    """
+    fn, compile_s, mode = raw_program(env_name, profile, num_envs, steps, batch_mode,
+                                      reset_pool)
     jax.block_until_ready(fn(jax.random.PRNGKey(1)))  # warm
     t0 = time.perf_counter()
     jax.block_until_ready(fn(jax.random.PRNGKey(2)))
     wall = time.perf_counter() - t0
     return {"raw_env_steps_per_s": num_envs * steps / wall, "raw_compile_s": compile_s,
-            "batch_mode": batched.mode, "reset_pool": reset_pool}
+            "batch_mode": mode, "reset_pool": reset_pool}
 
 
 def training(config: TrainConfig, seeds: int) -> dict[str, float]:

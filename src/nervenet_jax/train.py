@@ -365,19 +365,23 @@ def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
 
         def epoch(carry, key):
             params, opt_state = carry
-            perm = jax.random.permutation(key, cfg.steps_per_iteration)
-            shuffled = jax.tree_util.tree_map(
-                lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), batch)
+            with jax.named_scope("shuffle"):
+                perm = jax.random.permutation(key, cfg.steps_per_iteration)
+                shuffled = jax.tree_util.tree_map(
+                    lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), batch)
 
             def minibatch(carry, mb):
                 params, opt_state = carry
-                (_, info), grads = grad_fn(params, mb)
-                if cfg.value_warmup:  # no selects in the loop of runs without a warm-up
-                    grads = hold_policy(grads, warm)
-                updates, opt_state = optimizer.update(grads, opt_state, params)
-                if cfg.value_warmup:
-                    updates = hold_policy(updates, warm)
-                return (optax.apply_updates(params, updates), opt_state), info
+                with jax.named_scope("loss_grad"):
+                    (_, info), grads = grad_fn(params, mb)
+                with jax.named_scope("optimizer"):
+                    if cfg.value_warmup:  # no selects in the loop of runs without a warm-up
+                        grads = hold_policy(grads, warm)
+                    updates, opt_state = optimizer.update(grads, opt_state, params)
+                    if cfg.value_warmup:
+                        updates = hold_policy(updates, warm)
+                    params = optax.apply_updates(params, updates)
+                return (params, opt_state), info
 
             return jax.lax.scan(minibatch, (params, opt_state), shuffled)
 
@@ -391,6 +395,13 @@ def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
 
     return sgd
 
+
+# The ``jax.named_scope`` of each phase of a training program, in the order they run; a
+# profiler trace is summed by these (``bench.trace_scopes``, ``experiments/profile_train.py``).
+# "loss_grad" holds the PPO loss's forward and backward passes, "env_step" the physics and the
+# env's auto-reset, "policy" the rollout's forward passes and action sampling.
+PHASES = ("begin", "policy", "env_step", "bootstrap_value", "gae", "shuffle", "loss_grad",
+          "optimizer", "obs_stats")
 
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
 ParamsCallback = Callable[[int, int, Any, RunningStats, OptimizerState], None]
@@ -434,9 +445,11 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
             env_state, key = carry
             key, k_act = jax.random.split(key)
             obs = env_state.obs
-            norm_obs, action, logp, mean, log_std, value = policy_step(
-                ts.params, ts.obs_stats, obs, k_act)
-            nxt = benv.step(env_state, action[..., :n_act], pool)
+            with jax.named_scope("policy"):
+                norm_obs, action, logp, mean, log_std, value = policy_step(
+                    ts.params, ts.obs_stats, obs, k_act)
+            with jax.named_scope("env_step"):
+                nxt = benv.step(env_state, action[..., :n_act], pool)
             ep = nxt.info["episode"]
             tr = Transition(obs, norm_obs, action, logp, mean, log_std, value,
                             nxt.reward * cfg.reward_scale, nxt.done.astype(jnp.float32),
@@ -484,9 +497,11 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
 
     def iteration(ts: TrainState, hyper: Hyper, pool: Any) -> tuple[TrainState, dict]:
         ts, traj = rollout(ts, pool)
-        _, _, next_values = net.apply(ts.params, observe(ts.obs_stats, traj.final_obs))
-        adv, targets = gae(traj.reward, traj.value, next_values, traj.terminated, traj.done,
-                           cfg.gamma, cfg.gae_lambda)
+        with jax.named_scope("bootstrap_value"):
+            _, _, next_values = net.apply(ts.params, observe(ts.obs_stats, traj.final_obs))
+        with jax.named_scope("gae"):
+            adv, targets = gae(traj.reward, traj.value, next_values, traj.terminated, traj.done,
+                               cfg.gamma, cfg.gae_lambda)
         flat = lambda x: x.reshape((-1,) + x.shape[2:])  # noqa: E731
         batch = Batch(flat(traj.norm_obs), flat(traj.action), flat(traj.log_prob),
                       flat(traj.mean), flat(traj.log_std), flat(adv), flat(targets))
@@ -494,7 +509,8 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         lr_used = ts.lr
         ts = adapt(ts, info["kl"], hyper)
         if cfg.normalize_observations:
-            ts = ts._replace(obs_stats=absorb(ts.obs_stats, traj.obs))
+            with jax.named_scope("obs_stats"):
+                ts = ts._replace(obs_stats=absorb(ts.obs_stats, traj.obs))
         ts = ts._replace(iteration=ts.iteration + 1)
         metrics = dict(info, **_episode_metrics(traj), learning_rate=lr_used,
                        kl_coef=ts.kl_coef, env_steps=ts.iteration * cfg.steps_per_iteration,
@@ -511,7 +527,8 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
         init = None if init is None else Init(*init)
         k_init, k_env, k_train = jax.random.split(key, 3)
         params = net.init(k_init) if init is None else init.params
-        env_state, pool = benv.begin(k_env, n_envs, cfg.reset_pool)
+        with jax.named_scope("begin"):
+            env_state, pool = benv.begin(k_env, n_envs, cfg.reset_pool)
         opt_state = optimizer.init(params)
         ts = TrainState(params, opt_state, init_stats(setup.padded.observation_size), env_state,
                         k_train, jnp.float32(cfg.kl_coef), jnp.float32(hyper.learning_rate),
