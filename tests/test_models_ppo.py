@@ -19,6 +19,7 @@ OBS = jax.random.normal(jax.random.PRNGKey(1), (5, SIX.observation_size))
     ("nervenet", models.GNNSpec(aggregation="max", update="mlp", value="shared")),
     ("nervenet", models.GNNSpec(aggregation="sum", prop_steps=2)),
     ("nervenet", models.GNNSpec(edge_direction="directed", message_passing="dense")),
+    ("nervenet", models.GNNSpec(edge_direction="directed", message_passing="senders")),
     ("treenet", models.GNNSpec()),
     ("treenet", models.GNNSpec(edge_direction="directed")),
     ("mlp", models.GNNSpec()),
@@ -167,6 +168,30 @@ def test_node_major_layout_agrees(model, spec):
             np.testing.assert_allclose(a, b, atol=2e-5)
     with pytest.raises(ValueError, match="layout"):
         models.make_network(model, pg, spec._replace(layout="nodes"))
+
+
+@pytest.mark.parametrize("model,direction,layout", [
+    ("nervenet", "undirected", "batch"), ("nervenet", "directed", "node"),
+    ("treenet", "directed", "batch"), ("treenet", "undirected", "node"),
+])
+def test_senders_message_passing_agrees_with_dense(model, direction, layout):
+    """message_passing='senders' (messages only from each edge type's senders) computes the
+    dense network and its gradients."""
+    pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
+    spec = models.GNNSpec(prop_steps=2, message_passing="dense", edge_direction=direction,
+                          layout=layout, value="gnn")
+    dense = models.make_network(model, pg, spec)
+    senders = models.make_network(model, pg, spec._replace(message_passing="senders"))
+    params = jax.tree_util.tree_map(lambda x: x + 0.05, dense.init(jax.random.PRNGKey(0)))
+    for a, b in zip(senders.apply(params, OBS), dense.apply(params, OBS), strict=True):
+        np.testing.assert_allclose(a, b, atol=2e-5)
+
+    def loss(net):
+        return jax.grad(lambda p: sum(jnp.sum(jnp.sin(x)) for x in net.apply(p, OBS)))(params)
+
+    for a, b in zip(jax.tree_util.tree_leaves(loss(senders)),
+                    jax.tree_util.tree_leaves(loss(dense)), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-4)
 
 
 def test_split_weight_gradient_agrees_with_the_plain_one():

@@ -35,7 +35,10 @@ MODELS = ("nervenet", "treenet", "mlp", "random")
 VALUE_MODES = ("mlp", "gnn", "shared")  # NerveNet-MLP, NerveNet-2, NerveNet-1
 AGGREGATIONS = ("mean", "sum", "max")
 UPDATES = ("gru", "mlp")
-MESSAGE_PASSING = ("segment", "dense")
+# "segment": messages along each edge, summed per receiver (segment sums); "dense": per edge type,
+# messages from every node, then one padded-adjacency matmul; "senders": "dense" with each edge
+# type's messages computed only from the nodes that send one (its adjacency's nonzero columns).
+MESSAGE_PASSING = ("segment", "dense", "senders")
 # Memory layout of the node states: "batch" keeps (..., N, hidden) throughout; "node" flattens the
 # batch and keeps (N, B, hidden), so each per-node-type matmul and each adjacency product is a
 # plain (or leading-batch) GEMM with no transpose. Same values, different speed.
@@ -173,9 +176,11 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
     if node_major:
         inv_degree = inv_degree[:, None]
 
-    if spec.message_passing == "dense" and spec.aggregation != "max":
+    if spec.message_passing in ("dense", "senders") and spec.aggregation != "max":
         present = np.unique(_edge_types(g, spec)[np.asarray(g.edge_mask)])
         adjacency = g.adjacency(spec.edge_direction == "directed")[present]  # (T', R, S)
+        if spec.message_passing == "senders":
+            return _senders_aggregator(g, adjacency, present, inv_degree, spec)
 
         def dense_agg(p: Params, h: jax.Array) -> jax.Array:
             w, b = p["w"][present], p["b"][present]
@@ -212,6 +217,32 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
         return agg * inv_degree if spec.aggregation == "mean" else agg
 
     return segment_agg
+
+
+def _senders_aggregator(g: PaddedGraph, adjacency: jax.Array, present: np.ndarray,
+                        inv_degree: jax.Array, spec: GNNSpec
+                        ) -> Callable[[Params, jax.Array], jax.Array]:
+    """Dense aggregation over each edge type's senders only: for type ``t`` the messages of the
+    nodes ``cols[t]`` that send a ``t`` edge, then ``adjacency[t][:, cols[t]]`` times them."""
+    prec = dot_precision(spec.matmul_precision)
+    node_major = spec.layout == "node"
+    types, real = _edge_types(g, spec), np.asarray(g.edge_mask)
+    senders = np.asarray(g.senders)
+    cols = [np.unique(senders[real & (types == t)]) for t in present]
+    blocks = [adjacency[t][:, c] for t, c in enumerate(cols)]  # (R, S_t) each
+
+    def agg_fn(p: Params, h: jax.Array) -> jax.Array:
+        w, b = p["w"][present], p["b"][present]
+        agg = 0.0
+        for t, c in enumerate(cols):
+            src = h[c] if node_major else h[..., c, :]
+            msgs = jnp.tanh(matmul(src, w[t], prec, spec.weight_grad) + b[t])
+            agg = agg + (jnp.einsum("rs,s...k->r...k", blocks[t], msgs, precision=prec)
+                         if node_major else
+                         jnp.einsum("rs,...sk->...rk", blocks[t], msgs, precision=prec))
+        return agg * inv_degree if spec.aggregation == "mean" else agg
+
+    return agg_fn
 
 
 def _pooled(h: jax.Array, g: PaddedGraph, spec: GNNSpec, lead: tuple[int, ...]) -> jax.Array:
