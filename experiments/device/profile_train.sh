@@ -7,7 +7,7 @@
 # carry [".whls"].
 source experiments/device/setup.sh
 mkdir -p "$OUT/profile_train" "$OUT/profile"
-timeout 150 python3 experiments/profile_update.py --env CentipedeSix --num-envs 4096 --trace \
+timeout 200 python3 experiments/profile_update.py --env CentipedeSix --num-envs 4096 --trace \
     --raw --variants dense:2:bf16x3:gather:node,senders:2:bf16x3:gather:node,dense:0:bf16x3:gather:node \
     --out "$OUT/profile" 2>&1 | grep -v "Failed to import warp" | tee "$OUT/profile.log"
 timeout 300 python3 experiments/profile_train.py --env CentipedeSix --num-envs 4096 \
