@@ -29,7 +29,6 @@ import dataclasses
 import gzip
 import json
 import statistics
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -66,13 +65,7 @@ def _time(fn, *args, repeats: int = 3) -> tuple[float, float, Any]:
 
 def trace(compiled, *args, top: int = 25) -> dict[str, Any]:
     """``bench.trace_ops`` of one run of ``compiled(*args)`` under ``jax.profiler``."""
-    with tempfile.TemporaryDirectory() as tmp:
-        with jax.profiler.trace(tmp):
-            jax.block_until_ready(compiled(*args))
-        files = sorted(Path(tmp).rglob("*.xplane.pb"))
-        if not files:
-            raise RuntimeError(f"jax.profiler wrote no trace under {tmp}")
-        return bench.trace_ops(files[0], top)
+    return bench.traced_run(compiled, *args, summarise=lambda f: bench.trace_ops(f, top))
 
 
 def profile(cfg: TrainConfig, repeats: int = 3, hlo_dir: Path | None = None,

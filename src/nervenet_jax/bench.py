@@ -13,8 +13,9 @@ import json
 import os
 import platform
 import re
+import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -250,12 +251,10 @@ def trace_scopes(xplane: str | Path, hlo_text: str, scopes: Sequence[str],
             "unresolved_s": unresolved}
 
 
-def profile_scopes(compiled: Any, *args: Any, scopes: Sequence[str],
-                   top: int = 15) -> dict[str, Any]:
-    """``trace_scopes`` of one run of a compiled program (``jax.jit(f).lower(...).compile()``)
-    under ``jax.profiler``, with the wall seconds of that run."""
-    import tempfile
-
+def traced_run(compiled: Any, *args: Any,
+               summarise: Callable[[Path], dict[str, Any]]) -> dict[str, Any]:
+    """``summarise(trace file)`` of one run of ``compiled(*args)`` under ``jax.profiler`` (the
+    trace lives in a temporary folder), with the wall seconds of that run as ``traced_wall_s``."""
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         with jax.profiler.trace(tmp):
@@ -264,7 +263,15 @@ def profile_scopes(compiled: Any, *args: Any, scopes: Sequence[str],
         files = sorted(Path(tmp).rglob("*.xplane.pb"))
         if not files:
             raise RuntimeError(f"jax.profiler wrote no trace under {tmp}")
-        return dict(trace_scopes(files[0], compiled.as_text(), scopes, top), traced_wall_s=wall)
+        return dict(summarise(files[0]), traced_wall_s=wall)
+
+
+def profile_scopes(compiled: Any, *args: Any, scopes: Sequence[str],
+                   top: int = 15) -> dict[str, Any]:
+    """``trace_scopes`` of one run of a compiled program (``jax.jit(f).lower(...).compile()``)."""
+    hlo = compiled.as_text()
+    return traced_run(compiled, *args,
+                      summarise=lambda f: trace_scopes(f, hlo, scopes, top))
 
 
 def raw_program(env_name: str, profile: str, num_envs: int, steps: int,
