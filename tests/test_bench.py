@@ -126,6 +126,38 @@ def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_pat
     assert doc.read_text() == second
 
 
+def test_op_times_reads_gpu_kernels_by_hlo_op_without_derived_lines():
+    """A raw device trace (no "XLA Ops" line) is read from its stream lines, each kernel charged
+    to its ``hlo_op``; with an "XLA Ops" line that line alone is summed, so nothing counts twice."""
+    from types import SimpleNamespace as NS
+
+    def ev(name, ns, **stats):
+        return NS(name=name, duration_ns=ns, stats=list(stats.items()))
+
+    stream = NS(name="Stream #13(Compute)", events=[
+        ev("sm90_xmma_gemm_f32", 3000, hlo_op="custom-call.4"),
+        ev("sm90_xmma_gemm_f32", 1000, hlo_op="custom-call.4"),
+        ev("loop_fusion_2", 2000, hlo_op="loop_fusion.2"),
+        ev("MemcpyD2D", 500)])
+    gpu = NS(name="/device:GPU:0", lines=[stream, NS(name="XLA Modules", events=[
+        ev("jit_update", 9000)])])
+    host = NS(name="/host:CPU", lines=[NS(name="worker", events=[ev("host_op", 7000)])])
+    r = bench.op_times([host, gpu])
+    assert r["source"].startswith("kernels")
+    ops = {o["name"]: (o["total_s"], o["count"]) for o in r["ops"]}
+    approx = pytest.approx
+    assert ops == {"custom-call.4": (approx(4e-6), 2), "loop_fusion.2": (approx(2e-6), 1),
+                   "MemcpyD2D": (approx(5e-7), 1)}
+    assert r["total_s"] == pytest.approx(6.5e-6)
+    assert r["lines"]["/device:GPU:0|XLA Modules"] == 1
+    derived = NS(name="XLA Ops", events=[ev("fusion.7", 4000), ev("fusion.8", 1000)])
+    r = bench.op_times([NS(name="/device:GPU:0", lines=[stream, derived])])
+    assert r["source"] == "XLA Ops lines"
+    assert r["total_s"] == pytest.approx(5e-6)
+    assert [o["name"] for o in r["ops"]] == ["fusion.7", "fusion.8"]
+    assert r["kinds"][0]["name"] == "fusion" and r["kinds"][0]["count"] == 2
+
+
 def test_trace_scopes_splits_device_time_by_named_scope():
     """Each traced op is charged to the named scope in its HLO name stack, its backward pass
     marked; a scope that runs nothing gets no time."""

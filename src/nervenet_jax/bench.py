@@ -126,34 +126,58 @@ _EXECUTOR_EVENTS = ("ThunkExecutor", "end: ", "while.", "conditional.")
 
 
 def trace_ops(xplane: str | Path, top: int = 25) -> dict[str, Any]:
-    """Time per op name in a ``jax.profiler`` trace file (``*.xplane.pb``), largest first.
-
-    On a GPU the device planes' "XLA Ops" lines are summed (each event one launched HLO op or
-    fusion, named as in the compiled HLO); without device planes (a CPU) the host threads that
-    run XLA are, leaving out the Python thread. Spans that enclose ops (the CPU executor's,
-    ``while`` and ``conditional``) are not counted, so no time is counted twice. Returns
-    ``{"plane", "total_s", "ops": [{"name", "total_s", "count", "share"}], "kinds": [...]}``
-    with the ``top`` largest ops, and the same summed over op kinds (the name without its
-    trailing number: ``loop_fusion``, ``dot``).
-    """
+    """Time per op name in a ``jax.profiler`` trace file (``*.xplane.pb``), largest first:
+    ``op_times`` of the file's planes."""
     from jax.profiler import ProfileData
 
-    data = ProfileData.from_file(str(xplane))
-    planes = [pl for pl in data.planes if pl.name.startswith("/device:")]
-    if planes:
-        pick = lambda pl, line: line.name == "XLA Ops"  # noqa: E731
+    return op_times(ProfileData.from_file(str(xplane)).planes, top)
+
+
+def _hlo_op(event: Any) -> str | None:
+    """The ``hlo_op`` stat of a trace event (the HLO instruction a GPU kernel ran), if any."""
+    return next((str(v) for k, v in event.stats if k == "hlo_op"), None)
+
+
+def op_times(planes: Sequence[Any], top: int = 25) -> dict[str, Any]:
+    """Time per op name over the planes of a ``jax.profiler`` trace (``ProfileData.planes``).
+
+    On a GPU the device planes' "XLA Ops" lines are summed (each event one launched HLO op or
+    fusion, named as in the compiled HLO). A trace without those derived lines (what
+    ``ProfileData.from_file`` gives for a raw device trace) has the kernels on its stream lines
+    instead: each kernel event that carries an ``hlo_op`` stat is counted under that op, and
+    stream events without one (copies) under their own names. Without device planes (a CPU) the
+    host threads that run XLA are summed, leaving out the Python thread. Spans that enclose ops
+    (the CPU executor's, ``while`` and ``conditional``) are not counted, so no time is counted
+    twice. Returns ``{"plane", "source", "lines", "total_s", "ops": [{"name", "total_s",
+    "count", "share"}], "kinds": [...]}``: ``source`` says which events were summed, ``lines``
+    each summed plane's line names with their event counts, ``ops`` the ``top`` largest ops,
+    and ``kinds`` the same summed over op kinds (the name without its trailing number:
+    ``loop_fusion``, ``dot``).
+    """
+    # (plane name, [(line name, [events])]): the trace's views are iterated more than once
+    planes_ = [(pl.name, [(ln.name, list(ln.events)) for ln in pl.lines]) for pl in planes]
+    device = [pl for pl in planes_ if pl[0].startswith("/device:")]
+    if any(name == "XLA Ops" and evs for _, lines in device for name, evs in lines):
+        source, chosen = "XLA Ops lines", device
+        pick = lambda line: line == "XLA Ops"  # noqa: E731
+        name_of = lambda ev: ev.name  # noqa: E731
+    elif device:
+        source, chosen = "kernels on stream lines, by hlo_op", device
+        pick = lambda line: line.startswith("Stream")  # noqa: E731
+        name_of = lambda ev: _hlo_op(ev) or ev.name  # noqa: E731
     else:
-        planes = [pl for pl in data.planes if pl.name == "/host:CPU"]
-        pick = lambda pl, line: line.name != "python"  # noqa: E731
+        source, chosen = "host threads", [pl for pl in planes_ if pl[0] == "/host:CPU"]
+        pick = lambda line: line != "python"  # noqa: E731
+        name_of = lambda ev: ev.name  # noqa: E731
     totals: dict[str, list[float]] = {}
-    for pl in planes:
-        for line in pl.lines:
-            if not pick(pl, line):
+    for _, lines in chosen:
+        for line, events in lines:
+            if not pick(line):
                 continue
-            for ev in line.events:
+            for ev in events:
                 if ev.name.startswith(_EXECUTOR_EVENTS):
                     continue
-                t = totals.setdefault(ev.name, [0.0, 0])
+                t = totals.setdefault(name_of(ev), [0.0, 0])
                 t[0] += ev.duration_ns * 1e-9
                 t[1] += 1
     total = sum(t for t, _ in totals.values())
@@ -168,8 +192,9 @@ def trace_ops(xplane: str | Path, top: int = 25) -> dict[str, Any]:
         return [{"name": k, "total_s": t, "count": c, "share": t / total if total else 0.0}
                 for k, (t, c) in best]
 
-    return {"plane": ",".join(pl.name for pl in planes), "total_s": total,
-            "ops": rows(totals), "kinds": rows(kinds)}
+    lines = {f"{plane}|{line}": len(evs) for plane, lines_ in chosen for line, evs in lines_}
+    return {"plane": ",".join(plane for plane, _ in chosen), "source": source, "lines": lines,
+            "total_s": total, "ops": rows(totals), "kinds": rows(kinds)}
 
 
 def hlo_op_names(hlo_text: str) -> dict[str, str]:
