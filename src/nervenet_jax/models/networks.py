@@ -223,23 +223,24 @@ def _senders_aggregator(g: PaddedGraph, adjacency: jax.Array, present: np.ndarra
                         inv_degree: jax.Array, spec: GNNSpec
                         ) -> Callable[[Params, jax.Array], jax.Array]:
     """Dense aggregation over each edge type's senders only: for type ``t`` the messages of the
-    nodes ``cols[t]`` that send a ``t`` edge, then ``adjacency[t][:, cols[t]]`` times them."""
+    nodes ``cols[t]`` that send a ``t`` edge; the messages of all types, stacked along the
+    sender axis, then go through one (receivers x stacked senders) matmul with the blocks
+    ``adjacency[t][:, cols[t]]`` side by side, so the aggregate is written once, not per type."""
     prec = dot_precision(spec.matmul_precision)
     node_major = spec.layout == "node"
     types, real = _edge_types(g, spec), np.asarray(g.edge_mask)
     senders = np.asarray(g.senders)
     cols = [np.unique(senders[real & (types == t)]) for t in present]
-    blocks = [adjacency[t][:, c] for t, c in enumerate(cols)]  # (R, S_t) each
+    block = jnp.concatenate([adjacency[t][:, c] for t, c in enumerate(cols)], 1)  # (R, sum S_t)
 
     def agg_fn(p: Params, h: jax.Array) -> jax.Array:
         w, b = p["w"][present], p["b"][present]
-        agg = 0.0
-        for t, c in enumerate(cols):
-            src = h[c] if node_major else h[..., c, :]
-            msgs = jnp.tanh(matmul(src, w[t], prec, spec.weight_grad) + b[t])
-            agg = agg + (jnp.einsum("rs,s...k->r...k", blocks[t], msgs, precision=prec)
-                         if node_major else
-                         jnp.einsum("rs,...sk->...rk", blocks[t], msgs, precision=prec))
+        msgs = [jnp.tanh(matmul(h[c] if node_major else h[..., c, :], w[t], prec,
+                                spec.weight_grad) + b[t]) for t, c in enumerate(cols)]
+        if node_major:  # (sum S_t, B, K)
+            agg = jnp.einsum("rs,s...k->r...k", block, jnp.concatenate(msgs, 0), precision=prec)
+        else:  # (..., sum S_t, K)
+            agg = jnp.einsum("rs,...sk->...rk", block, jnp.concatenate(msgs, -2), precision=prec)
         return agg * inv_degree if spec.aggregation == "mean" else agg
 
     return agg_fn
