@@ -4,9 +4,10 @@ and the PPO update, timed apart from MJX, for each network variant.
     python experiments/profile_update.py --env CentipedeSix --num-envs 4096 \
         --variants segment:4:float32,dense:4:float32,segment:2:float32,dense:2:bf16x3
 
-A variant is ``message_passing:prop_steps:matmul_precision[:typed:layout:wgrad]`` (the
-typed matmul defaults to gather, the layout to batch, the weight gradient to dot; e.g.
-``dense:2:bf16x3:gather:node:split``). For each, on random inputs of the env's observation
+A variant is ``message_passing:prop_steps:matmul_precision[:typed:layout:wgrad:loop]`` (the
+typed matmul defaults to gather, the layout to batch, the weight gradient to dot, the
+propagation loop to scan; e.g. ``dense:2:bf16x3:gather:node:split`` or
+``senders:2:bf16x3:gather:node:dot:unroll``). For each, on random inputs of the env's observation
 size (no physics is compiled, so each program compiles in seconds):
 
 - ``forward_s``: ``unroll_length`` policy steps (``net.apply`` and action sampling) over
@@ -125,6 +126,7 @@ def variant_name(cfg: TrainConfig) -> str:
     suffix = "" if cfg.typed_matmul == "gather" else f"_{cfg.typed_matmul}"
     suffix += "" if cfg.layout == "batch" else f"_{cfg.layout}"
     suffix += "" if cfg.weight_grad == "dot" else f"_wgrad_{cfg.weight_grad}"
+    suffix += "" if cfg.prop_loop == "scan" else f"_{cfg.prop_loop}"
     return f"{cfg.message_passing}_t{cfg.prop_steps}_{cfg.matmul_precision}{suffix}"
 
 
@@ -158,16 +160,17 @@ def main() -> None:
         print(json.dumps(raw), flush=True)
     for spec in args.variants.split(","):
         mp, steps, prec, *rest = spec.split(":")
-        typed, layout, wgrad = (rest + ["gather", "batch", "dot"][len(rest):])[:3]
+        typed, layout, wgrad, loop = (rest + ["gather", "batch", "dot", "scan"][len(rest):])[:4]
         cfg = dataclasses.replace(base, message_passing=mp, prop_steps=int(steps),
                                   matmul_precision=prec, typed_matmul=typed, layout=layout,
-                                  weight_grad=wgrad)
+                                  weight_grad=wgrad, prop_loop=loop)
         cfg.validate()
         rec = {"device": device, "env": args.env, "model": args.model,
                "num_envs": args.num_envs, "unroll_length": args.unroll_length,
                "num_minibatches": args.num_minibatches, "update_epochs": args.update_epochs,
                "message_passing": mp, "prop_steps": int(steps), "matmul_precision": prec,
                "typed_matmul": typed, "layout": layout, "weight_grad": wgrad,
+               "prop_loop": loop,
                **profile(cfg, hlo_dir=out if args.trace else None, with_trace=args.trace),
                **raw, "jax": jax.__version__,
                "time": time.strftime("%Y-%m-%dT%H:%M:%S")}

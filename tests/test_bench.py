@@ -69,6 +69,22 @@ def test_raw_steps_zero_times_training_alone(tmp_path, monkeypatch):
         bench.run(bench.BenchPlan(raw_steps=0, skip_train=True), None)
 
 
+def test_prop_loops_are_a_grid_axis_for_the_gnns_only(tmp_path, monkeypatch):
+    calls = []
+
+    def training(cfg, seeds):
+        calls.append((cfg.model, cfg.prop_loop))
+        return {"train_env_steps_per_s": 100.0, "compile_s": 2.0, "train_wall_s": 0.5}
+
+    monkeypatch.setattr(bench, "training", training)
+    plan = bench.BenchPlan(envs=("SnakeThree",), models=("nervenet", "mlp"), num_envs=(2,),
+                           raw_steps=0, prop_loop=("scan", "unroll"))
+    recs = bench.run(plan, tmp_path)
+    assert calls == [("nervenet", "scan"), ("nervenet", "unroll"), ("mlp", "scan")]
+    assert [r.get("prop_loop") for r in recs] == ["scan", "unroll", None]
+    assert len(list(tmp_path.glob("*.json"))) == 3
+
+
 def test_gnn_variants_get_their_own_file_names(tmp_path):
     rec = {"device": "NVIDIA H100 80GB HBM3", "env": "CentipedeSix", "model": "nervenet",
            "profile": "fast", "num_envs": 4096, "seeds": 1, "message_passing": "dense",
@@ -84,6 +100,8 @@ def test_gnn_variants_get_their_own_file_names(tmp_path):
     assert "bf16x3_select_pool4096" in bench.render([rec])
     rec.update(batch_mode="map")  # a lax.map record does not overwrite the vmap one
     assert bench._write(rec, tmp_path).name.endswith("_pool4096_map_fast_n4096_s1.json")
+    rec.update(batch_mode="vmap", prop_loop="unroll")  # nor an unrolled one the scanned one
+    assert bench._write(rec, tmp_path).name.endswith("_select_unroll_pool4096_fast_n4096_s1.json")
 
 
 def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_path):

@@ -194,6 +194,31 @@ def test_senders_message_passing_agrees_with_dense(model, direction, layout):
         np.testing.assert_allclose(a, b, atol=1e-4)
 
 
+@pytest.mark.parametrize("model,spec", [
+    ("nervenet", models.GNNSpec(prop_steps=2, message_passing="senders", layout="node",
+                                edge_direction="directed", value="gnn")),
+    ("treenet", models.GNNSpec(prop_steps=3, aggregation="max", update="mlp")),
+])
+def test_unrolled_propagation_agrees_with_the_scan(model, spec):
+    """prop_loop='unroll' (a Python loop over the steps) computes the scan's network and
+    gradients; an unknown loop is refused by name."""
+    pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
+    scan = models.make_network(model, pg, spec)
+    unroll = models.make_network(model, pg, spec._replace(prop_loop="unroll"))
+    params = jax.tree_util.tree_map(lambda x: x + 0.05, scan.init(jax.random.PRNGKey(0)))
+    for a, b in zip(unroll.apply(params, OBS), scan.apply(params, OBS), strict=True):
+        np.testing.assert_allclose(a, b, atol=2e-5)
+
+    def grads(net):
+        return jax.grad(lambda p: sum(jnp.sum(jnp.sin(x)) for x in net.apply(p, OBS)))(params)
+
+    for a, b in zip(jax.tree_util.tree_leaves(grads(unroll)),
+                    jax.tree_util.tree_leaves(grads(scan)), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-4)
+    with pytest.raises(ValueError, match="propagation loop"):
+        models.make_network(model, pg, spec._replace(prop_loop="while"))
+
+
 def test_split_weight_gradient_agrees_with_the_plain_one():
     """weight_grad='split' (chunked weight-gradient reduction) gives autodiff's gradients,
     for plain and per-node (node-major) weights, under vmap, and chunks that tile the rows."""

@@ -44,6 +44,7 @@ class BenchPlan:
     typed_matmul: str = "gather"
     layout: str = TrainConfig.layout
     weight_grad: tuple[str, ...] = (TrainConfig.weight_grad,)
+    prop_loop: tuple[str, ...] = (TrainConfig.prop_loop,)
     reset_pool: int = 0
 
     @classmethod
@@ -59,7 +60,8 @@ class BenchPlan:
                    message_passing=split(args.message_passing),
                    matmul_precision=split(args.matmul_precision),
                    typed_matmul=args.typed_matmul, layout=args.layout,
-                   weight_grad=split(args.weight_grad), reset_pool=args.reset_pool)
+                   weight_grad=split(args.weight_grad), prop_loop=split(args.prop_loop),
+                   reset_pool=args.reset_pool)
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -93,6 +95,9 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
                    help="comma-separated ways to compute matmul weight gradients: dot (one "
                    "matmul over the batch), split (chunks of rows, then a sum) "
                    "(TrainConfig.weight_grad)")
+    p.add_argument("--prop-loop", default=TrainConfig.prop_loop,
+                   help="comma-separated ways to loop the propagation steps: scan, unroll "
+                   "(TrainConfig.prop_loop)")
     p.add_argument("--reset-pool", type=int, default=0,
                    help="restart finished episodes from a pool of this many initial states "
                    "(TrainConfig.reset_pool; 0: fresh resets)")
@@ -383,11 +388,12 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
-                one_seed_wall: dict[tuple[str, str, str, str], float] = {}
-                variants = [(m, mp, prec, wg) for m in models
+                one_seed_wall: dict[tuple[str, ...], float] = {}
+                variants = [(m, mp, prec, wg, loop) for m in models
                             for mp in (plan.message_passing if m != "mlp" else ("segment",))
-                            for prec in plan.matmul_precision for wg in plan.weight_grad]
-                for model, mp, prec, wg in variants:
+                            for prec in plan.matmul_precision for wg in plan.weight_grad
+                            for loop in (plan.prop_loop if m != "mlp" else plan.prop_loop[:1])]
+                for model, mp, prec, wg, loop in variants:
                     for s in plan.seeds:
                         cfg = TrainConfig(env=env_name, model=model, num_envs=n,
                                           unroll_length=plan.unroll_length,
@@ -398,13 +404,13 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                                           matmul_precision=prec,
                                           typed_matmul=plan.typed_matmul,
                                           layout=plan.layout, weight_grad=wg,
-                                          reset_pool=plan.reset_pool)
+                                          prop_loop=loop, reset_pool=plan.reset_pool)
                         tr = training(cfg, s)
                         if s == 1:
-                            one_seed_wall[(model, mp, prec, wg)] = tr["train_wall_s"]
-                        if s > 1 and (model, mp, prec, wg) in one_seed_wall:
+                            one_seed_wall[(model, mp, prec, wg, loop)] = tr["train_wall_s"]
+                        if s > 1 and (model, mp, prec, wg, loop) in one_seed_wall:
                             tr["wall_ratio_vs_one_seed"] = (
-                                tr["train_wall_s"] / one_seed_wall[(model, mp, prec, wg)])
+                                tr["train_wall_s"] / one_seed_wall[(model, mp, prec, wg, loop)])
                         if raw["raw_env_steps_per_s"]:
                             tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / \
                                 raw["raw_env_steps_per_s"]
@@ -432,6 +438,7 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
             rec["message_passing"] = cfg.message_passing
             rec["typed_matmul"] = cfg.typed_matmul
             rec["layout"] = cfg.layout
+            rec["prop_loop"] = cfg.prop_loop  # records without it (before session 39): scan
         if cfg.weight_grad != "dot":
             rec["weight_grad"] = cfg.weight_grad
     return rec
@@ -452,6 +459,8 @@ def variant(record: dict) -> str:
         parts.append(record["layout"])
     if record.get("weight_grad", "dot") != "dot":
         parts.append(f"wgrad_{record['weight_grad']}")
+    if record.get("prop_loop", "scan") != "scan":
+        parts.append(record["prop_loop"])
     if record.get("reset_pool"):
         parts.append(f"pool{record['reset_pool']}")
     if record.get("batch_mode") == "map":  # envs one at a time (deep bodies on CPU)

@@ -90,6 +90,9 @@ class TrainConfig:
     # message functions per edge type: undirected (the original's) or directed (down and up the
     # tree apart; see models.EDGE_DIRECTIONS)
     edge_direction: str = "undirected"
+    # how the propagation steps are looped (same values): unroll (a Python loop, the faster: the
+    # PPO update 28% less on an H200, 16% less on a CPU; docs/benchmarks.md, session 39) or scan
+    prop_loop: str = "unroll"
     # physics
     profile: str = "faithful"
     max_episode_steps: int = 1000

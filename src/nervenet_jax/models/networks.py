@@ -48,6 +48,10 @@ OUTPUT_MODES = ("shared", "per_kind")
 # types); "directed": a message down the tree (parent to child) and one up use different
 # functions, so a node can tell the neighbour towards the root from the one away from it.
 EDGE_DIRECTIONS = ("undirected", "directed")
+# How the propagation steps are looped (same values): "scan" (one ``lax.scan``, whose backward
+# pass stacks each step's residuals into (steps, ...) buffers) or "unroll" (a Python loop: each
+# step's residuals are arrays of their own, no stacking copies; the program grows with the steps)
+PROP_LOOPS = ("scan", "unroll")
 
 
 class Network(NamedTuple):
@@ -77,6 +81,7 @@ class GNNSpec(NamedTuple):
     layout: str = "batch"  # one of LAYOUTS
     weight_grad: str = "dot"  # one of layers.WEIGHT_GRADS, for every model
     edge_direction: str = "undirected"  # one of EDGE_DIRECTIONS
+    prop_loop: str = "unroll"  # one of PROP_LOOPS
 
 
 def _check(value: str, allowed: tuple[str, ...], what: str) -> None:
@@ -96,6 +101,7 @@ def check_spec(spec: GNNSpec) -> None:
     _check(spec.layout, LAYOUTS, "layout")
     _check(spec.weight_grad, WEIGHT_GRADS, "weight gradient")
     _check(spec.edge_direction, EDGE_DIRECTIONS, "edge direction")
+    _check(spec.prop_loop, PROP_LOOPS, "propagation loop")
     if spec.hidden <= spec.kind_embed:
         raise ValueError(f"hidden ({spec.hidden}) must exceed kind_embed ({spec.kind_embed})")
     if spec.prop_steps < 0:
@@ -160,6 +166,11 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.
                                        prec, impl, ax, wg))
         return new * node_mask, None
 
+    if spec.prop_loop == "unroll":
+        h = h0
+        for _ in range(spec.prop_steps):
+            h, _ = propagate(h, None)
+        return h
     h, _ = jax.lax.scan(propagate, h0, None, length=spec.prop_steps)
     return h
 
