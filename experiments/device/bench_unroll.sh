@@ -1,15 +1,24 @@
 #!/usr/bin/env bash
 # Device call (issue 4): the propagation steps looped by lax.scan against unrolled (a Python
-# loop, no stacked residuals), CentipedeSix `fast` at 4096 envs, raw stepping and training in one
-# process (the train / raw target); then the update of each, traced per kernel with XLA's command
-# buffers off (with them on, a trace shows only command_buffer_N, not the kernels inside).
-#   carry [".whls"] with checkpoints/ parked; BENCH_S caps the bench; MP picks the message passing.
+# loop, no stacked residuals), CentipedeSix at 4096 envs, raw stepping and training in one process
+# (the train / raw target); then the update of each, traced per kernel with XLA's command buffers
+# off (with them on, a trace shows only command_buffer_N, not the kernels inside).
+#   carry [".whls"] with checkpoints/ parked; BENCH_S caps the bench; MP picks the message passing;
+#   LOOPS the loops timed; PROFILE_IF_BEFORE=0 skips the trace. STAGE=faithful times the
+#   `faithful` profile instead (no trace); STAGE=seeds 1 against 8 vmapped seeds at 512 envs each.
 source experiments/device/setup.sh
 mkdir -p "$OUT/bench" "$OUT/profile"
-timeout "${BENCH_S:-420}" python3 experiments/benchmark.py --envs CentipedeSix --models nervenet \
-    --profiles fast --num-envs 4096 --seeds 1 --prop-steps 2 --message-passing "${MP:-senders}" \
-    --matmul-precision bf16x3 --reset-pool 4096 --layout node --prop-loop "${LOOPS:-scan,unroll}" \
-    --out "$OUT/bench" 2>&1 | grep -v "Failed to import warp" | tee "$OUT/bench.log"
+common=(--envs CentipedeSix --models nervenet --prop-steps 2
+        --message-passing "${MP:-senders}" --matmul-precision bf16x3 --layout node
+        --prop-loop "${LOOPS:-scan,unroll}" --out "$OUT/bench")
+case "${STAGE:-fast}" in
+  fast) args=(--profiles fast --num-envs 4096 --reset-pool 4096 --seeds 1) ;;
+  faithful) args=(--profiles faithful --num-envs 4096 --reset-pool 4096 --seeds 1); PROFILE_IF_BEFORE=0 ;;
+  seeds) args=(--profiles fast --num-envs 512 --reset-pool 512 --seeds 1,8); PROFILE_IF_BEFORE=0 ;;
+  *) echo "unknown STAGE ${STAGE}: choose fast, faithful or seeds" >&2; exit 2 ;;
+esac
+timeout "${BENCH_S:-420}" python3 experiments/benchmark.py "${common[@]}" "${args[@]}" 2>&1 \
+    | grep -v "Failed to import warp" | tee "$OUT/bench.log"
 if [ "$SECONDS" -lt "${PROFILE_IF_BEFORE:-480}" ]; then
   mp="${MP:-senders}"; mp="${mp%%,*}"
   XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((590 - SECONDS)) \
