@@ -182,39 +182,39 @@ def test_senders_message_passing_agrees_with_dense(model, direction, layout):
                           layout=layout, value="gnn")
     dense = models.make_network(model, pg, spec)
     senders = models.make_network(model, pg, spec._replace(message_passing="senders"))
-    params = jax.tree_util.tree_map(lambda x: x + 0.05, dense.init(jax.random.PRNGKey(0)))
-    for a, b in zip(senders.apply(params, OBS), dense.apply(params, OBS), strict=True):
+    _assert_same_network(senders, dense)
+
+
+def _assert_same_network(net: models.Network, ref: models.Network) -> None:
+    """``net`` gives ``ref``'s outputs and parameter gradients on shifted initial parameters."""
+    params = jax.tree_util.tree_map(lambda x: x + 0.05, ref.init(jax.random.PRNGKey(0)))
+    for a, b in zip(net.apply(params, OBS), ref.apply(params, OBS), strict=True):
         np.testing.assert_allclose(a, b, atol=2e-5)
 
-    def loss(net):
-        return jax.grad(lambda p: sum(jnp.sum(jnp.sin(x)) for x in net.apply(p, OBS)))(params)
+    def grads(n):
+        return jax.grad(lambda p: sum(jnp.sum(jnp.sin(x)) for x in n.apply(p, OBS)))(params)
 
-    for a, b in zip(jax.tree_util.tree_leaves(loss(senders)),
-                    jax.tree_util.tree_leaves(loss(dense)), strict=True):
+    for a, b in zip(jax.tree_util.tree_leaves(grads(net)),
+                    jax.tree_util.tree_leaves(grads(ref)), strict=True):
         np.testing.assert_allclose(a, b, atol=1e-4)
 
 
 @pytest.mark.parametrize("model,spec", [
     ("nervenet", models.GNNSpec(prop_steps=2, message_passing="senders", layout="node",
-                                edge_direction="directed", value="gnn")),
-    ("treenet", models.GNNSpec(prop_steps=3, aggregation="max", update="mlp")),
+                                edge_direction="directed", value="gnn", prop_loop="scan")),
+    ("treenet", models.GNNSpec(prop_steps=3, aggregation="max", update="mlp", prop_loop="scan")),
 ])
 def test_unrolled_propagation_agrees_with_the_scan(model, spec):
-    """prop_loop='unroll' (a Python loop over the steps) computes the scan's network and
-    gradients; an unknown loop is refused by name."""
+    """prop_loop='unroll' (a Python loop over the steps, the default) computes the scan's
+    network and gradients; an unknown loop is refused by name."""
+    assert models.GNNSpec().prop_loop == "unroll"
     pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
     scan = models.make_network(model, pg, spec)
     unroll = models.make_network(model, pg, spec._replace(prop_loop="unroll"))
-    params = jax.tree_util.tree_map(lambda x: x + 0.05, scan.init(jax.random.PRNGKey(0)))
-    for a, b in zip(unroll.apply(params, OBS), scan.apply(params, OBS), strict=True):
-        np.testing.assert_allclose(a, b, atol=2e-5)
-
-    def grads(net):
-        return jax.grad(lambda p: sum(jnp.sum(jnp.sin(x)) for x in net.apply(p, OBS)))(params)
-
-    for a, b in zip(jax.tree_util.tree_leaves(grads(unroll)),
-                    jax.tree_util.tree_leaves(grads(scan)), strict=True):
-        np.testing.assert_allclose(a, b, atol=1e-4)
+    params = scan.init(jax.random.PRNGKey(0))
+    programs = [str(jax.make_jaxpr(net.apply)(params, OBS)) for net in (scan, unroll)]
+    assert "scan[" in programs[0] and "scan[" not in programs[1]
+    _assert_same_network(unroll, scan)
     with pytest.raises(ValueError, match="propagation loop"):
         models.make_network(model, pg, spec._replace(prop_loop="while"))
 
