@@ -4,8 +4,12 @@
 # (the train / raw target); then the update of each, traced per kernel with XLA's command buffers
 # off (with them on, a trace shows only command_buffer_N, not the kernels inside).
 #   carry [".whls"] with checkpoints/ parked; BENCH_S caps the bench; MP picks the message passing;
-#   LOOPS the loops timed; PROFILE_IF_BEFORE=0 skips the trace. STAGE=faithful times the
-#   `faithful` profile instead (no trace); STAGE=seeds 1 against 8 vmapped seeds at 512 envs each.
+#   LOOPS the loops timed; PROFILE_IF_BEFORE=0 skips the trace; PROFILE_VARIANTS replaces the
+#   traced variants (profile_update.py's --variants). STAGE=faithful times the `faithful` profile
+#   instead (no trace); STAGE=seeds 1 against 8 vmapped seeds at 512 envs each.
+#   Session 38's bench_senders.sh call is `MP=senders,dense LOOPS=scan PROFILE_VARIANTS=
+#   senders:2:bf16x3:gather:node:dot:scan,dense:2:bf16x3:gather:node:dot:scan,dense:0:bf16x3:gather:node:dot:scan`
+#   (there with command buffers on, so its trace showed only command_buffer_N).
 source experiments/device/setup.sh
 mkdir -p "$OUT/bench" "$OUT/profile"
 common=(--envs CentipedeSix --models nervenet --prop-steps 2
@@ -23,7 +27,7 @@ if [ "$SECONDS" -lt "${PROFILE_IF_BEFORE:-480}" ]; then
   mp="${MP:-senders}"; mp="${mp%%,*}"
   XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((590 - SECONDS)) \
     python3 experiments/profile_update.py --env CentipedeSix --num-envs 4096 --trace \
-      --variants "$mp:2:bf16x3:gather:node:dot:unroll,$mp:2:bf16x3:gather:node:dot:scan" \
+      --variants "${PROFILE_VARIANTS:-$mp:2:bf16x3:gather:node:dot:unroll,$mp:2:bf16x3:gather:node:dot:scan}" \
       --out "$OUT/profile" 2>&1 | grep -v "Failed to import warp" | tee "$OUT/profile.log"
   rm -f "$OUT"/profile/*.gz
 fi

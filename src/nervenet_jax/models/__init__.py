@@ -19,7 +19,6 @@ from nervenet_jax.models.networks import (
 from nervenet_jax.models.transfer import TRANSFER_MODES, pad_params, transfer_params
 
 __all__ = ["AGGREGATIONS", "EDGE_DIRECTIONS", "LAYOUTS", "MATMUL_PRECISIONS", "MESSAGE_PASSING",
-           "MODELS", "OUTPUT_MODES", "PROP_LOOPS",
-           "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES", "VALUE_MODES",
-           "WEIGHT_GRADS", "GNNSpec", "Network", "check_spec", "make_network", "pad_params",
-           "transfer_params"]
+           "MODELS", "OUTPUT_MODES", "PROP_LOOPS", "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES",
+           "VALUE_MODES", "WEIGHT_GRADS", "GNNSpec", "Network", "check_spec", "make_network",
+           "pad_params", "transfer_params"]
