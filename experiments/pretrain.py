@@ -101,13 +101,6 @@ PLANS = {
                               snapshots=True, obs_norm="kind",
                               **dict(SMALL, reset_pool=256, message_passing="dense",
                                      matmul_precision="bf16x3", edge_direction="directed"))],
-    # session 40: undirected edge types with the same normaliser (session 39's two CPU seeds
-    # reached CpCentipedeEight at 1.5M), three seeds vmapped; every 244 updates kept (~0.5M steps)
-    "six-undirected-kind": [job("CentipedeSix", "nervenet", 3e6, tag="-small-undirected-kind",
-                                snapshots=True, obs_norm="kind",
-                                **dict(SMALL, reset_pool=256, message_passing="dense",
-                                       matmul_precision="bf16x3", edge_direction="undirected",
-                                       checkpoint_every=244))],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
