@@ -20,6 +20,7 @@ OBS = jax.random.normal(jax.random.PRNGKey(1), (5, SIX.observation_size))
     ("nervenet", models.GNNSpec(aggregation="sum", prop_steps=2)),
     ("nervenet", models.GNNSpec(edge_direction="directed", message_passing="dense")),
     ("nervenet", models.GNNSpec(edge_direction="directed", message_passing="senders")),
+    ("nervenet", models.GNNSpec(edge_direction="tied", message_passing="senders")),
     ("treenet", models.GNNSpec()),
     ("treenet", models.GNNSpec(edge_direction="directed")),
     ("mlp", models.GNNSpec()),
@@ -74,6 +75,38 @@ def test_directed_edges_split_the_message_functions(message_passing):
     flipped = {**tied, "gnn": {**tied["gnn"], "message": jax.tree_util.tree_map(
         lambda w: w.at[t:].multiply(-1.0), tied["gnn"]["message"])}}
     assert float(jnp.abs(directed.apply(flipped, OBS)[0] - mean).max()) > 1e-3
+
+
+def test_tied_directions_start_undirected_and_learn_apart():
+    """edge_direction='tied' is the undirected network at initialisation, the directed one
+    whose functions are the shared weights plus the differences afterwards, and its gradient
+    reaches both the shared weights and each direction's difference."""
+    spec = models.GNNSpec(prop_steps=2, message_passing="senders", layout="node")
+    pg = graph.pad(SIX)
+    undirected, directed, tied = (models.make_network("nervenet", pg,
+                                                      spec._replace(edge_direction=d))
+                                  for d in ("undirected", "directed", "tied"))
+    key = jax.random.PRNGKey(0)
+    params = tied.init(key)
+    np.testing.assert_allclose(tied.apply(params, OBS)[0],
+                               undirected.apply(undirected.init(key), OBS)[0], atol=1e-6)
+    t = len(graph.EDGE_TYPES)
+    delta = jax.tree_util.tree_map(lambda x: 0.1 * jax.random.normal(key, x.shape),
+                                   params["gnn"]["message_delta"])
+    moved = {**params, "gnn": {**params["gnn"], "message_delta": delta}}
+    as_directed = {**moved, "gnn": {k: v for k, v in moved["gnn"].items()
+                                    if k != "message_delta"}}
+    as_directed["gnn"]["message"] = jax.tree_util.tree_map(
+        lambda w, d: jnp.concatenate([w, w]) + d, params["gnn"]["message"], delta)
+    mean = tied.apply(moved, OBS)[0]
+    np.testing.assert_allclose(mean, directed.apply(as_directed, OBS)[0], atol=1e-5)
+    assert float(jnp.abs(mean - tied.apply(params, OBS)[0]).max()) > 1e-3
+    grad = jax.grad(lambda p: jnp.sum(tied.apply(p, OBS)[0] ** 2))(params)["gnn"]
+    present = np.unique(pg.message_type(True)[np.asarray(pg.edge_mask)])
+    for g in (grad["message"]["w"][present % t], grad["message_delta"]["w"][present]):
+        assert bool(jnp.all(jnp.abs(g).sum(axis=(1, 2)) > 0))
+    absent = np.setdiff1d(np.arange(2 * t), present)
+    assert float(jnp.abs(grad["message_delta"]["w"][absent]).max()) == 0.0
 
 
 def test_mlpaa_keeps_the_shared_part():

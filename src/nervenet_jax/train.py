@@ -87,8 +87,9 @@ class TrainConfig:
     # how each matmul's weight gradient is computed (same values): dot (one matmul over the
     # whole batch, as autodiff writes it) or split (chunks of rows, then a sum: split-K)
     weight_grad: str = "dot"
-    # message functions per edge type: undirected (the original's) or directed (down and up the
-    # tree apart; see models.EDGE_DIRECTIONS)
+    # message functions per edge type: undirected (the original's), directed (down and up the
+    # tree apart) or tied (directed, as shared weights plus a per-direction difference that
+    # starts at zero); see models.EDGE_DIRECTIONS
     edge_direction: str = "undirected"
     # how the propagation steps are looped (same values): unroll (a Python loop, the faster: the
     # PPO update 28% less on an H200, 16% less on a CPU; docs/benchmarks.md, session 39) or scan

@@ -46,8 +46,11 @@ LAYOUTS = ("batch", "node")
 OUTPUT_MODES = ("shared", "per_kind")
 # "undirected": one message function per unordered pair of node types (the original's edge
 # types); "directed": a message down the tree (parent to child) and one up use different
-# functions, so a node can tell the neighbour towards the root from the one away from it.
-EDGE_DIRECTIONS = ("undirected", "directed")
+# functions, so a node can tell the neighbour towards the root from the one away from it;
+# "tied": directed, each direction's function the edge type's shared weights plus a difference
+# of its own that starts at zero (an undirected model at initialisation, which training may
+# split into directions; the shared weights learn from the messages of both).
+EDGE_DIRECTIONS = ("undirected", "directed", "tied")
 # How the propagation steps are looped (same values): "scan" (one ``lax.scan``, whose backward
 # pass stacks each step's residuals into (steps, ...) buffers) or "unroll" (a Python loop: each
 # step's residuals are arrays of their own, no stacking copies; the program grows with the steps)
@@ -115,8 +118,13 @@ def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
     params = {
         "input": dense_init(k_in, k_obs, h - spec.kind_embed, 1.0, len(NODE_TYPES)),
         "kind_embed": 0.1 * jax.random.normal(k_kind, (len(g.kinds), spec.kind_embed)),
-        "message": dense_init(k_msg, h, h, 1.0, _num_edge_types(spec)),
+        "message": dense_init(k_msg, h, h, 1.0, len(EDGE_TYPES)),
     }
+    if spec.edge_direction == "directed":
+        params["message"] = dense_init(k_msg, h, h, 1.0, 2 * len(EDGE_TYPES))
+    elif spec.edge_direction == "tied":
+        params["message_delta"] = {"w": jnp.zeros((2 * len(EDGE_TYPES), h, h)),
+                                   "b": jnp.zeros((2 * len(EDGE_TYPES), h))}
     if spec.update == "gru":
         params["update"] = gru_init(k_up, h, h, len(NODE_TYPES))
     else:
@@ -124,13 +132,23 @@ def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
     return params
 
 
-def _num_edge_types(spec: GNNSpec) -> int:
-    return len(EDGE_TYPES) * (2 if spec.edge_direction == "directed" else 1)
+def _directed(spec: GNNSpec) -> bool:
+    """Whether messages down and up the tree have functions of their own."""
+    return spec.edge_direction != "undirected"
+
+
+def message_params(p: Params, spec: GNNSpec) -> Params:
+    """The message functions' weights, one set per index of ``_edge_types``: ``p["message"]``,
+    or for "tied" directions the shared per-type weights plus each direction's difference."""
+    if spec.edge_direction != "tied":
+        return p["message"]
+    return jax.tree_util.tree_map(lambda shared, delta: jnp.concatenate([shared, shared]) + delta,
+                                  p["message"], p["message_delta"])
 
 
 def _edge_types(g: PaddedGraph, spec: GNNSpec) -> np.ndarray:
     """Per edge, the index of its message function."""
-    return g.message_type(spec.edge_direction == "directed")
+    return g.message_type(_directed(spec))
 
 
 def _node_axis(spec: GNNSpec) -> int:
@@ -156,9 +174,10 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, spec: GNNSpec) -> jax.
     h0 = jnp.concatenate([e, jnp.broadcast_to(kind, e.shape[:-1] + kind.shape[-1:])], -1)
     h0 = h0 * node_mask
     aggregate = _aggregator(g, spec)
+    message = message_params(p, spec)
 
     def propagate(h: jax.Array, _: None) -> tuple[jax.Array, None]:
-        agg = aggregate(p["message"], h)
+        agg = aggregate(message, h)
         if spec.update == "gru":
             new = typed_gru(p["update"], agg, h, g.node_type, prec, impl, ax, wg)
         else:
@@ -189,7 +208,7 @@ def _aggregator(g: PaddedGraph, spec: GNNSpec) -> Callable[[Params, jax.Array], 
 
     if spec.message_passing in ("dense", "senders") and spec.aggregation != "max":
         present = np.unique(_edge_types(g, spec)[np.asarray(g.edge_mask)])
-        adjacency = g.adjacency(spec.edge_direction == "directed")[present]  # (T', R, S)
+        adjacency = g.adjacency(_directed(spec))[present]  # (T', R, S)
         if spec.message_passing == "senders":
             return _senders_aggregator(g, adjacency, present, inv_degree, spec)
 
