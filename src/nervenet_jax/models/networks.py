@@ -118,11 +118,11 @@ def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
     params = {
         "input": dense_init(k_in, k_obs, h - spec.kind_embed, 1.0, len(NODE_TYPES)),
         "kind_embed": 0.1 * jax.random.normal(k_kind, (len(g.kinds), spec.kind_embed)),
-        "message": dense_init(k_msg, h, h, 1.0, len(EDGE_TYPES)),
+        # one function per edge type, two for "directed"; "tied" adds the differences below
+        "message": dense_init(k_msg, h, h, 1.0,
+                              len(EDGE_TYPES) * (2 if spec.edge_direction == "directed" else 1)),
     }
-    if spec.edge_direction == "directed":
-        params["message"] = dense_init(k_msg, h, h, 1.0, 2 * len(EDGE_TYPES))
-    elif spec.edge_direction == "tied":
+    if spec.edge_direction == "tied":
         params["message_delta"] = {"w": jnp.zeros((2 * len(EDGE_TYPES), h, h)),
                                    "b": jnp.zeros((2 * len(EDGE_TYPES), h))}
     if spec.update == "gru":
