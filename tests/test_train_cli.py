@@ -81,6 +81,49 @@ def test_hold_policy_zeroes_all_but_the_value_function():
     assert all(float(x.sum()) > 0 for x in jax.tree_util.tree_leaves(free))
 
 
+def test_direction_decay_shrinks_only_the_tied_differences_after_each_step():
+    """One PPO step with direction_decay D leaves every tied difference (1 - lr * D) times
+    where it lands without decay, every other parameter where it lands; held in a warm-up."""
+    from nervenet_jax.ppo.losses import Batch
+    from nervenet_jax.train import TrainState, make_optimizer, make_setup, make_sgd
+
+    cfg = dataclasses.replace(TINY, edge_direction="tied", num_envs=4, unroll_length=4,
+                              num_minibatches=1, update_epochs=1)
+    setup = make_setup(cfg)
+    key = jax.random.PRNGKey(3)
+    params = setup.network.init(key)
+    params["gnn"]["message_delta"] = jax.tree_util.tree_map(  # a difference to shrink
+        lambda x: 0.1 * jax.random.normal(key, x.shape), params["gnn"]["message_delta"])
+    n, obs, act = (cfg.steps_per_iteration, setup.padded.observation_size,
+                   setup.padded.act_mask.shape[-1])
+    k_obs, k_act, k_adv = jax.random.split(key, 3)
+    batch = Batch(jax.random.normal(k_obs, (n, obs)), jax.random.normal(k_act, (n, act)),
+                  jnp.zeros(n), jnp.zeros((n, act)), jnp.zeros((n, act)),
+                  jax.random.normal(k_adv, (n,)), jnp.zeros(n))
+    lr = 0.05
+    results = {}
+    for decay, warmup in ((0.0, 0), (4.0, 0), (4.0, 1)):
+        c = dataclasses.replace(cfg, direction_decay=decay, value_warmup=warmup)
+        optimizer = make_optimizer(c)
+        ts = TrainState(params, optimizer.init(params), None, None, key, jnp.float32(0.1),
+                        jnp.float32(lr), jnp.int32(0))
+        sgd = make_sgd(c, setup.network, setup.padded.act_mask.astype(jnp.float32), optimizer)
+        results[decay, warmup] = jax.jit(sgd)(ts, batch, Hyper.from_config(c))[0].params
+    free, decayed, held = results[0.0, 0], results[4.0, 0], results[4.0, 1]
+    for a, b in zip(jax.tree_util.tree_leaves(free["gnn"]["message_delta"]),
+                    jax.tree_util.tree_leaves(decayed["gnn"]["message_delta"])):
+        assert float(jnp.abs(a).max()) > 0
+        np.testing.assert_allclose(b, (1.0 - lr * 4.0) * a, rtol=1e-5, atol=1e-7)
+    rest = {**free, "gnn": {k: v for k, v in free["gnn"].items() if k != "message_delta"}}
+    rest_d = {**decayed, "gnn": {k: v for k, v in decayed["gnn"].items()
+                                 if k != "message_delta"}}
+    for a, b in zip(jax.tree_util.tree_leaves(rest), jax.tree_util.tree_leaves(rest_d)):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(jax.tree_util.tree_leaves(params["gnn"]["message_delta"]),
+                    jax.tree_util.tree_leaves(held["gnn"]["message_delta"])):
+        np.testing.assert_array_equal(a, b)  # the policy, differences included, is held
+
+
 def test_same_seed_same_result_other_seed_differs(vmapped):
     state, _, _, _ = vmapped
     leaves = jax.tree_util.tree_leaves(state.params)
@@ -140,7 +183,9 @@ def test_invalid_configs_are_rejected_before_compiling():
                      (dict(reset_pool=-1), "reset_pool"), (dict(obs_norm="node"), "obs_norm"),
                      (dict(value_warmup=3), "value_warmup"), (dict(value_warmup=-1), "warmup"),
                      (dict(matmul_precision="tf32"), "matmul_precision"),
-                     (dict(model="mlp", typed_matmul="loop"), "typed_matmul")]:
+                     (dict(model="mlp", typed_matmul="loop"), "typed_matmul"),
+                     (dict(direction_decay=1.0), "edge_direction"),
+                     (dict(edge_direction="tied", direction_decay=-1.0), "direction_decay")]:
         with pytest.raises(ValueError, match=msg):
             make_train(dataclasses.replace(TINY, **bad))
     for n in (4, 5, 7):  # defaults are valid for any num_envs >= 4

@@ -91,6 +91,11 @@ class TrainConfig:
     # tree apart) or tied (directed, as shared weights plus a per-direction difference that
     # starts at zero); see models.EDGE_DIRECTIONS
     edge_direction: str = "undirected"
+    # "tied" only: after every optimiser step each direction's difference shrinks by the factor
+    # (1 - learning_rate * direction_decay), decoupled from Adam (as AdamW's weight decay): a
+    # difference the gradients push one way persists, one that only wanders with gradient noise
+    # stays small (its spread settles near sqrt(learning_rate / (2 * direction_decay)))
+    direction_decay: float = 0.0
     # how the propagation steps are looped (same values): unroll (a Python loop, the faster: the
     # PPO update 28% less on an H200, 16% less on a CPU; docs/benchmarks.md, session 39) or scan
     prop_loop: str = "unroll"
@@ -194,6 +199,12 @@ class TrainConfig:
         if self.weight_grad not in models.WEIGHT_GRADS:
             raise ValueError(f"unknown weight_grad {self.weight_grad!r}; choose one of "
                              f"{list(models.WEIGHT_GRADS)}")
+        if self.direction_decay < 0:
+            raise ValueError(f"direction_decay must be >= 0, got {self.direction_decay}")
+        if self.direction_decay and self.edge_direction != "tied":
+            raise ValueError(f"direction_decay shrinks the differences of edge_direction "
+                             f"'tied'; set edge_direction to 'tied' or direction_decay to 0 "
+                             f"(edge_direction is {self.edge_direction!r})")
         if self.model in ("nervenet", "treenet"):
             models.check_spec(self.gnn_spec())
 
@@ -350,6 +361,16 @@ def hold_policy(tree: dict[str, Any], hold: jax.Array) -> dict[str, Any]:
         lambda x: jnp.where(hold, jnp.zeros_like(x), x), v) for k, v in tree.items()}
 
 
+def decay_directions(params: dict[str, Any], rate: jax.Array) -> dict[str, Any]:
+    """``params`` with every "tied" direction difference (the leaves under a ``message_delta``
+    key, wherever a GNN sits in the tree) scaled by ``1 - rate``; other parameters untouched."""
+    def scale(path: tuple, x: jax.Array) -> jax.Array:
+        under = any(getattr(k, "key", None) == "message_delta" for k in path)
+        return (1.0 - rate) * x if under else x
+
+    return jax.tree_util.tree_map_with_path(scale, params)
+
+
 def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
              optimizer: optax.GradientTransformation,
              ) -> Callable[[TrainState, Batch, Hyper], tuple[TrainState, dict]]:
@@ -385,6 +406,10 @@ def make_sgd(cfg: TrainConfig, net: models.Network, act_mask: jax.Array,
                     if cfg.value_warmup:
                         updates = hold_policy(updates, warm)
                     params = optax.apply_updates(params, updates)
+                    if cfg.direction_decay:  # held with the policy during a value warm-up
+                        rate = ts.lr * cfg.direction_decay
+                        params = decay_directions(
+                            params, jnp.where(warm, 0.0, rate) if cfg.value_warmup else rate)
                 return (params, opt_state), info
 
             return jax.lax.scan(minibatch, (params, opt_state), shuffled)
