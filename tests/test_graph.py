@@ -55,6 +55,25 @@ def test_edge_direction_marks_child_to_parent(name, star):
     assert float(padded.adjacency(directed=True).sum()) == ag.num_edges
 
 
+def test_directed_kinds_split_only_the_messages_their_nodes_send_up():
+    ag = g("CentipedeSix")
+    padded = graph.pad(ag, num_edges=ag.num_edges + 4)
+    spine = ("body", "bodyupdown")
+    up = padded.message_up(spine)[: ag.num_edges]
+    sender_kind = np.array([ag.node_kinds[s] for s in ag.edges[:, 0]])
+    assert np.array_equal(up, ag.edge_up & np.isin(sender_kind, spine))
+    assert up.sum() == 4  # body_1 -> torso_0, body_2 -> body_1, bodyupdown_i -> body_i
+    types = padded.message_type(spine)[: ag.num_edges]
+    assert np.array_equal(types, ag.edge_types + len(graph.EDGE_TYPES) * up)
+    assert float(padded.adjacency(spine).sum()) == ag.num_edges
+    assert not padded.message_up(("root",)).any()  # the root sends nothing up the tree
+    assert np.array_equal(padded.message_up(True), padded.message_up(tuple(ag.kinds)))
+    batched = graph.pad([ag, g("CentipedeEight")])
+    assert batched.message_up(spine).sum(axis=1).tolist() == [4, 6]
+    with pytest.raises(ValueError, match="not node kinds"):
+        padded.message_up(("spine",))
+
+
 def test_node_observations():
     ag = g("CentipedeFour")
     m = mujoco.MjModel.from_xml_string(MODELS["CentipedeFour"])

@@ -77,6 +77,32 @@ def test_directed_edges_split_the_message_functions(message_passing):
     assert float(jnp.abs(directed.apply(flipped, OBS)[0] - mean).max()) > 1e-3
 
 
+def test_directed_kinds_give_own_up_functions_to_those_kinds_alone():
+    base = models.GNNSpec(prop_steps=2, edge_direction="directed")
+    undirected = models.make_network("nervenet", graph.pad(SIX),
+                                     base._replace(edge_direction="undirected"))
+    params = undirected.init(jax.random.PRNGKey(0))
+    flipped = {**params, "gnn": {**params["gnn"], "message": jax.tree_util.tree_map(
+        lambda w: jnp.concatenate([w, -w]), params["gnn"]["message"])}}
+    mean = undirected.apply(params, OBS)[0]
+    # the root sends nothing up the tree: its up functions are never read
+    rooted = models.make_network("nervenet", graph.pad(SIX),
+                                 base._replace(directed_kinds=("root",)))
+    np.testing.assert_allclose(rooted.apply(flipped, OBS)[0], mean, atol=1e-6)
+    spine = base._replace(directed_kinds=("body", "bodyupdown"))
+    outs = [models.make_network("nervenet", graph.pad(SIX), spine._replace(message_passing=m))
+            .apply(flipped, OBS)[0] for m in ("segment", "dense", "senders")]
+    assert float(jnp.abs(outs[0] - mean).max()) > 1e-3  # the spine's up functions are read
+    for other in outs[1:]:
+        np.testing.assert_allclose(other, outs[0], atol=1e-5)
+    full = models.make_network("nervenet", graph.pad(SIX), base).apply(flipped, OBS)[0]
+    assert float(jnp.abs(full - outs[0]).max()) > 1e-3  # the legs' are not
+    with pytest.raises(ValueError, match="needs edge_direction"):
+        models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(directed_kinds=("body",)))
+    with pytest.raises(ValueError, match="not node kinds"):
+        models.make_network("nervenet", graph.pad(SIX), base._replace(directed_kinds=("tail",)))
+
+
 def test_tied_directions_start_undirected_and_learn_apart():
     """edge_direction='tied' is the undirected network at initialisation, the directed one
     whose functions are the shared weights plus the differences afterwards, and its gradient

@@ -1,5 +1,6 @@
 """The one-program trainer, seeds under vmap, checkpoints and the CLI (tiny CPU configs)."""
 
+import argparse
 import dataclasses
 import json
 import re
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from nervenet_jax import TrainConfig, checkpoint, make_train
-from nervenet_jax.cli import main
+from nervenet_jax.cli import add_config_flags, config_from_args, main
 from nervenet_jax.train import Hyper
 
 TINY = TrainConfig(env="SnakeThree", model="nervenet", total_steps=3 * 8 * 16, num_envs=8,
@@ -185,11 +186,24 @@ def test_invalid_configs_are_rejected_before_compiling():
                      (dict(matmul_precision="tf32"), "matmul_precision"),
                      (dict(model="mlp", typed_matmul="loop"), "typed_matmul"),
                      (dict(direction_decay=1.0), "edge_direction"),
-                     (dict(edge_direction="tied", direction_decay=-1.0), "direction_decay")]:
+                     (dict(edge_direction="tied", direction_decay=-1.0), "direction_decay"),
+                     (dict(directed_kinds=("rot",)), "needs edge_direction"),
+                     (dict(edge_direction="directed", directed_kinds=("body",)), "not node kinds")]:
         with pytest.raises(ValueError, match=msg):
             make_train(dataclasses.replace(TINY, **bad))
+    spine = dataclasses.replace(TINY, edge_direction="directed", directed_kinds=("rot",))
+    assert TrainConfig.from_dict(json.loads(json.dumps(spine.to_dict()))) == spine
     for n in (4, 5, 7):  # defaults are valid for any num_envs >= 4
         TrainConfig(env="SnakeThree", model="nervenet", total_steps=1000, num_envs=n).validate()
+
+
+def test_config_flags_parse_kind_lists():
+    parser = argparse.ArgumentParser()
+    add_config_flags(parser)
+    args = parser.parse_args(["--edge-direction", "directed",
+                              "--directed-kinds", "body, bodyupdown"])
+    cfg = config_from_args(args, "cpu", dataclasses.replace(TINY, env="CentipedeFour"))
+    assert cfg.directed_kinds == ("body", "bodyupdown") and cfg.edge_direction == "directed"
 
 
 def test_checkpoint_round_trip(vmapped, tmp_path):

@@ -51,6 +51,10 @@ def _int_tuple(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers: {text!r}") from None
 
 
+def _str_tuple(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
 def add_config_flags(parser: argparse.ArgumentParser) -> None:
     """One ``--flag`` per ``TrainConfig`` field (default: the embedded default's value)."""
     hints = typing.get_type_hints(TrainConfig)
@@ -67,6 +71,9 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
             group.add_argument(flag, dest=f.name, type=float, default=None, metavar="X")
         elif hint == tuple[int, ...]:
             group.add_argument(flag, dest=f.name, type=_int_tuple, default=None,
+                               metavar="A,B")
+        elif hint == tuple[str, ...]:
+            group.add_argument(flag, dest=f.name, type=_str_tuple, default=None,
                                metavar="A,B")
         else:
             group.add_argument(flag, dest=f.name, default=None, metavar="NAME")

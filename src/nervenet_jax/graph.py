@@ -355,13 +355,30 @@ class PaddedGraph:
     def max_slots(self) -> int:
         return int(np.max(np.asarray(self.act_slot))) + 1 if self.act_slot.size else 1
 
-    def message_type(self, directed: bool = False) -> np.ndarray:
-        """(..., E) host-side index of each edge's message function: ``edge_type``, and with
-        ``directed`` ``len(EDGE_TYPES)`` more for a message up the tree (child to parent)."""
-        types = np.asarray(self.edge_type)
-        return types + len(EDGE_TYPES) * np.asarray(self.edge_up) if directed else types
+    def message_up(self, directed: bool | Sequence[str] = False) -> np.ndarray:
+        """(..., E) host-side bool: whether the edge's message has an up-the-tree function of
+        its own. ``True``: every message up the tree (child to parent); a sequence of kinds:
+        those sent by a child of one of these kinds (a kind missing from ``kinds`` raises
+        ``ValueError``); ``False``: none."""
+        up = np.asarray(self.edge_up)
+        if isinstance(directed, bool):
+            return up & directed
+        unknown = sorted(set(directed) - set(self.kinds))
+        if unknown:
+            raise ValueError(f"directed kinds {unknown} are not node kinds of this graph "
+                             f"{list(self.kinds)}; name kinds the body has")
+        ids = [self.kinds.index(k) for k in directed]
+        sender_kind = np.take_along_axis(np.asarray(self.node_kind), np.asarray(self.senders), -1)
+        return up & np.isin(sender_kind, ids)
 
-    def adjacency(self, directed: bool = False) -> jnp.ndarray:
+    def message_type(self, directed: bool | Sequence[str] = False) -> np.ndarray:
+        """(..., E) host-side index of each edge's message function: ``edge_type``, plus
+        ``len(EDGE_TYPES)`` where ``message_up(directed)`` gives the message its own
+        up-the-tree function."""
+        types = np.asarray(self.edge_type)
+        return types + len(EDGE_TYPES) * self.message_up(directed) if directed else types
+
+    def adjacency(self, directed: bool | Sequence[str] = False) -> jnp.ndarray:
         """Dense (..., message type, receiver, sender) 0/1 adjacency of the unmasked edges,
         over the types of ``message_type(directed)``."""
         n, t = self.num_nodes, len(EDGE_TYPES) * (2 if directed else 1)

@@ -91,6 +91,10 @@ class TrainConfig:
     # tree apart) or tied (directed, as shared weights plus a per-direction difference that
     # starts at zero); see models.EDGE_DIRECTIONS
     edge_direction: str = "undirected"
+    # with a direction: only messages up the tree sent by nodes of these kinds get a function
+    # of their own, every other edge one function both ways (e.g. body,bodyupdown: directed
+    # along a centipede's spine, undirected in its legs); empty: every kind
+    directed_kinds: tuple[str, ...] = ()
     # "tied" only: after every optimiser step each direction's difference shrinks by the factor
     # (1 - learning_rate * direction_decay), decoupled from Adam (as AdamW's weight decay): a
     # difference the gradients push one way persists, one that only wanders with gradient noise
@@ -142,6 +146,8 @@ class TrainConfig:
         d = dict(d)
         if "mlp_hidden" in d:
             d["mlp_hidden"] = tuple(int(x) for x in d["mlp_hidden"])
+        if "directed_kinds" in d:
+            d["directed_kinds"] = tuple(str(x) for x in d["directed_kinds"])
         return cls(**d)
 
     def validate(self) -> None:

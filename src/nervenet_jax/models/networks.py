@@ -84,6 +84,9 @@ class GNNSpec(NamedTuple):
     layout: str = "batch"  # one of LAYOUTS
     weight_grad: str = "dot"  # one of layers.WEIGHT_GRADS, for every model
     edge_direction: str = "undirected"  # one of EDGE_DIRECTIONS
+    # with a direction: only messages up the tree from nodes of these kinds get their own
+    # function (every other message uses its edge type's, both ways); empty: every kind
+    directed_kinds: tuple[str, ...] = ()
     prop_loop: str = "unroll"  # one of PROP_LOOPS
 
 
@@ -105,6 +108,9 @@ def check_spec(spec: GNNSpec) -> None:
     _check(spec.weight_grad, WEIGHT_GRADS, "weight gradient")
     _check(spec.edge_direction, EDGE_DIRECTIONS, "edge direction")
     _check(spec.prop_loop, PROP_LOOPS, "propagation loop")
+    if spec.directed_kinds and spec.edge_direction == "undirected":
+        raise ValueError(f"directed_kinds {list(spec.directed_kinds)} needs edge_direction "
+                         f"'directed' or 'tied'; set one, or leave directed_kinds empty")
     if spec.hidden <= spec.kind_embed:
         raise ValueError(f"hidden ({spec.hidden}) must exceed kind_embed ({spec.kind_embed})")
     if spec.prop_steps < 0:
@@ -132,9 +138,12 @@ def gnn_init(key: jax.Array, g: PaddedGraph, spec: GNNSpec) -> Params:
     return params
 
 
-def _directed(spec: GNNSpec) -> bool:
-    """Whether messages down and up the tree have functions of their own."""
-    return spec.edge_direction != "undirected"
+def _directed(spec: GNNSpec) -> bool | tuple[str, ...]:
+    """Which messages up the tree have functions of their own (``PaddedGraph.message_up``):
+    none (undirected), those from the kinds ``directed_kinds`` names, or all."""
+    if spec.edge_direction == "undirected":
+        return False
+    return tuple(spec.directed_kinds) or True
 
 
 def message_params(p: Params, spec: GNNSpec) -> Params:
@@ -304,6 +313,7 @@ def make_network(model: str, graph: PaddedGraph, spec: GNNSpec = GNNSpec(),
     if model == "random":
         return _random_network(graph)
     check_spec(spec)
+    graph.message_up(_directed(spec))  # raises now on a directed kind the graph lacks
     if model == "treenet":
         if SUPER_KIND not in graph.kinds:
             raise ValueError("TreeNet needs the star graph: from_mjcf(..., star=True)")
