@@ -92,8 +92,9 @@ class TrainConfig:
     # starts at zero); see models.EDGE_DIRECTIONS
     edge_direction: str = "undirected"
     # with a direction: only messages up the tree sent by nodes of these kinds get a function
-    # of their own, every other edge one function both ways (e.g. body,bodyupdown: directed
-    # along a centipede's spine, undirected in its legs); empty: every kind
+    # of their own; every other message, down the tree or up from another kind, uses its edge
+    # type's one function (e.g. body,bodyupdown: directed along a centipede's spine, undirected
+    # in its legs); empty: every kind
     directed_kinds: tuple[str, ...] = ()
     # "tied" only: after every optimiser step each direction's difference shrinks by the factor
     # (1 - learning_rate * direction_decay), decoupled from Adam (as AdamW's weight decay): a
