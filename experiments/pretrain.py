@@ -101,6 +101,14 @@ PLANS = {
                               snapshots=True, obs_norm="kind",
                               **dict(SMALL, reset_pool=256, message_passing="dense",
                                      matmul_precision="bf16x3", edge_direction="directed"))],
+    # session 44: directed in the legs only (hips and ankles send up the tree with functions of
+    # their own, the spine undirected), 9 of 11 zero-shot rows at 1.5M on two CPU seeds; eight
+    # vmapped seeds to 3.0M, to read its CpCentipedeEight mean against the seed spread
+    "six-legs-kind": [job("CentipedeSix", "nervenet", 3e6, seeds=tuple(range(8)),
+                          tag="-small-legs-kind", snapshots=True, obs_norm="kind",
+                          directed_kinds=("lefthip", "righthip", "ankle"),
+                          **dict(SMALL, reset_pool=256, message_passing="dense",
+                                 matmul_precision="bf16x3", edge_direction="directed"))],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Device call (issue 5): directed NerveNet, 5M steps x 3 seeds. PLAN six-directed (default):
 # CentipedeSix alone on the card; six-directed-kind: the same with per-kind normaliser statistics;
-# centipede-directed: CentipedeSix and CentipedeFour side by side.
+# centipede-directed: CentipedeSix and CentipedeFour side by side; six-legs-kind: directed in the
+# legs only, 8 vmapped seeds to 3.0M (session 44).
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
