@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -144,11 +145,11 @@ class TrainConfig:
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}")
+        hints = typing.get_type_hints(cls)
         d = dict(d)
-        if "mlp_hidden" in d:
-            d["mlp_hidden"] = tuple(int(x) for x in d["mlp_hidden"])
-        if "directed_kinds" in d:
-            d["directed_kinds"] = tuple(str(x) for x in d["directed_kinds"])
+        for name, value in d.items():  # JSON lists back to the tuples the fields hold
+            if typing.get_origin(hints[name]) is tuple:
+                d[name] = tuple(typing.get_args(hints[name])[0](x) for x in value)
         return cls(**d)
 
     def validate(self) -> None:
