@@ -6,9 +6,10 @@ Usage (on the GPU machine):
 Each job (env, model, config, seeds) runs ``runner.run_training`` in a child process, so one
 job's XLA compile (CPU-bound) overlaps another's training on the GPU. Jobs start in plan order,
 ``--parallel`` at a time; at the deadline unfinished jobs are stopped. Finished runs (metrics,
-one checkpoint per seed and the best one) are packed into one ``runs-<job>.tar.gz`` each, below
-the device's 16 MiB per file; one record per job
-(device, throughput, compile time, peak GPU memory) goes to ``records.json``. Rewards under
+one checkpoint per seed and the best one; snapshots without the optimiser state) are packed into
+``runs-<job>.tar.gz`` (more than two seeds: ``runs-<job>-part<k>.tar.gz``, two seeds each), each
+below the device's 16 MiB per file; one record per job (device, throughput, compile time, peak
+GPU memory) goes to ``records.json``. Rewards under
 ``faithful`` physics are measured afterwards (``experiments/zero_shot.py``), not here.
 """
 
@@ -23,6 +24,8 @@ import sys
 import tarfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 COMMON = dict(num_envs=1024, unroll_length=16, num_minibatches=8, update_epochs=4,
               prop_steps=2, profile="fast", checkpoint_every=25)
@@ -172,6 +175,10 @@ def run_job(spec: dict, out: Path) -> None:
 
 # The device returns files of at most 16 MiB (and 8 files): each job's archive stays below this.
 MAX_ARCHIVE_BYTES = 15 * 2**20
+# Seeds per archive: an archive holds this many seeds' final checkpoints (with the optimiser
+# state, about 1.8 MB each for CentipedeSix) beside their snapshots. Eight vmapped seeds come
+# back as four archives, which with the log and records.json stay within the 8 files.
+SEEDS_PER_ARCHIVE = 2
 
 
 def _snapshots(run: Path) -> list[Path]:
@@ -179,29 +186,90 @@ def _snapshots(run: Path) -> list[Path]:
     return sorted(run.glob("seed*/snapshots/step*"))
 
 
-def pack_run(run: Path, archive: Path, limit: int = MAX_ARCHIVE_BYTES) -> int:
+def slim_snapshots(run: Path) -> int:
+    """Drop the optimiser state from every kept snapshot of ``run`` (in place).
+
+    Snapshots are for evaluating along training; only the seed's final checkpoint is resumed
+    from, and it keeps its optimiser state. A slim snapshot is a third of the size. Returns the
+    number of snapshots rewritten.
+    """
+    count = 0
+    for folder in _snapshots(run):
+        file = folder / "checkpoint.npz"
+        with np.load(file, allow_pickle=False) as z:
+            if not any(k.startswith("optimizer/") for k in z.files):
+                continue
+            arrays = {k: z[k] for k in z.files if not k.startswith("optimizer/")}
+        tmp = folder / ".slim.npz"
+        np.savez(tmp, **arrays)
+        os.replace(tmp, file)
+        count += 1
+    return count
+
+
+def seed_groups(run: Path, per_archive: int = SEEDS_PER_ARCHIVE) -> list[list[str]]:
+    """The run's ``seed<k>`` folder names in groups of ``per_archive``, in seed order."""
+    seeds = sorted((d.name for d in run.glob("seed*") if d.is_dir() and d.name[4:].isdigit()),
+                   key=lambda name: int(name[4:]))
+    return [seeds[i:i + per_archive] for i in range(0, len(seeds), per_archive)] or [[]]
+
+
+def pack_run(run: Path, archive: Path, limit: int = MAX_ARCHIVE_BYTES,
+             seeds: list[str] | None = None, shared: bool = True) -> int:
     """``run`` into ``archive`` (as ``runs/<name>``), below ``limit`` bytes.
 
-    When too large, every other kept snapshot is left out until it fits (the final checkpoint,
-    ``best/`` and the metrics always go in). Returns the number of snapshots left out.
+    ``seeds`` (``seed<k>`` folder names) limits the archive to those seeds' folders; ``shared``
+    adds what belongs to no seed (``best/``, ``config.json``, ``summary.json``). Unpacking every
+    part into one folder gives the whole run back. When too large, every other kept snapshot is
+    left out until it fits (the final checkpoints, ``best/`` and the metrics always go in).
+    Returns the number of snapshots left out.
     """
+    prefix = f"runs/{run.name}"
+    wanted = None if seeds is None else set(seeds)
     dropped: set[str] = set()  # archive names of the snapshot folders left out
 
     def keep(info: tarfile.TarInfo) -> tarfile.TarInfo | None:
-        return None if info.name in dropped else info
+        if info.name in dropped:
+            return None
+        parts = info.name[len(prefix) + 1:].split("/") if info.name != prefix else []
+        if wanted is not None and parts:
+            top = parts[0]
+            is_seed = top.startswith("seed") and top[4:].isdigit()
+            if (is_seed and top not in wanted) or (not is_seed and not shared):
+                return None
+        return info
 
+    snaps = [d for d in _snapshots(run) if wanted is None or d.relative_to(run).parts[0] in wanted]
     while True:
         with tarfile.open(archive, "w:gz") as tar:
-            tar.add(run, arcname=f"runs/{run.name}", filter=keep)
-        kept = [f"runs/{run.name}/{d.relative_to(run)}" for d in _snapshots(run)]
+            tar.add(run, arcname=prefix, filter=keep)
+        kept = [f"{prefix}/{d.relative_to(run)}" for d in snaps]
         kept = [d for d in kept if d not in dropped]
         if archive.stat().st_size <= limit or not kept:
             return len(dropped)
         dropped.update(kept[::2])
 
 
+def pack_job(run: Path, out: Path, limit: int = MAX_ARCHIVE_BYTES,
+             per_archive: int = SEEDS_PER_ARCHIVE) -> dict[str, int]:
+    """``run`` as ``runs-<job>.tar.gz`` (up to ``per_archive`` seeds) or, with more seeds, as
+    ``runs-<job>-part<k>.tar.gz`` of ``per_archive`` seeds each, snapshots slimmed first.
+
+    Returns archive name -> snapshots left out of it.
+    """
+    slim_snapshots(run)
+    groups = seed_groups(run, per_archive)
+    if len(groups) == 1:
+        name = f"runs-{run.name}.tar.gz"
+        return {name: pack_run(run, out / name, limit)}
+    return {f"runs-{run.name}-part{k}.tar.gz":
+            pack_run(run, out / f"runs-{run.name}-part{k}.tar.gz", limit, seeds=group,
+                     shared=k == 0)
+            for k, group in enumerate(groups)}
+
+
 def pack(out: Path, clean: bool = False) -> None:
-    """Each ``runs/<job>`` into ``runs-<job>.tar.gz``; the per-job records into ``records.json``."""
+    """Each ``runs/<job>`` into its archive(s) (``pack_job``); the records into ``records.json``."""
     runs = out / "runs"
     if runs.exists() and any(not (r / "best").exists() for r in runs.iterdir()):
         os.environ["JAX_PLATFORMS"] = "cpu"  # the children are gone; stay off the GPU
@@ -211,10 +279,10 @@ def pack(out: Path, clean: bool = False) -> None:
                 print(f"{run.name}: stopped early, best periodic checkpoint: seed "
                       f"{finalize(run)}", flush=True)
     for run in sorted(runs.iterdir()) if runs.exists() else []:
-        left_out = pack_run(run, out / f"runs-{run.name}.tar.gz")
-        if left_out:
-            print(f"{run.name}: {left_out} snapshots left out of the archive (size limit)",
-                  flush=True)
+        for name, left_out in pack_job(run, out).items():
+            if left_out:
+                print(f"{name}: {left_out} snapshots left out of the archive (size limit)",
+                      flush=True)
     recs = [json.loads(p.read_text()) for p in sorted((out / "records").glob("*.json"))] \
         if (out / "records").exists() else []
     out.mkdir(parents=True, exist_ok=True)  # every job may have been skipped (already trained)

@@ -51,6 +51,53 @@ def test_pretrain_archive_stays_below_the_size_limit(tmp_path):
     assert len(snaps) == 12 - left_out
 
 
+def _fake_checkpoint(folder: Path, rng: np.random.Generator) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    np.savez(folder / "checkpoint.npz", **{"params/w": rng.normal(size=2000),
+                                           "optimizer/mu/w": rng.normal(size=4000),
+                                           "meta": np.array('{"format": 1}')})
+
+
+def test_pretrain_splits_many_seeds_and_slims_snapshots(tmp_path):
+    pretrain = _script("pretrain")
+    rng = np.random.default_rng(0)
+    run = tmp_path / "runs" / "nervenet-CentipedeSix-x"
+    for seed in range(5):
+        _fake_checkpoint(run / f"seed{seed}", rng)
+        (run / f"seed{seed}" / "metrics.jsonl").write_text('{"env_steps": 1}\n')
+        for step in (512, 1024):
+            _fake_checkpoint(run / f"seed{seed}" / "snapshots" / f"step{step:010d}", rng)
+    _fake_checkpoint(run / "best", rng)
+    (run / "summary.json").write_text("{}")
+    snap = Path("seed3") / "snapshots" / "step0000001024" / "checkpoint.npz"
+    weights = np.load(run / snap)["params/w"]
+    out = tmp_path / "out"
+    out.mkdir()
+    left = pretrain.pack_job(run, out, per_archive=2)
+    assert sorted(left) == [f"runs-nervenet-CentipedeSix-x-part{k}.tar.gz" for k in range(3)]
+    assert set(left.values()) == {0}
+    members = {}
+    for name in left:
+        with tarfile.open(out / name) as tar:
+            members[name] = [m for m in tar.getnames() if m.endswith((".npz", ".json", ".jsonl"))]
+            tar.extractall(tmp_path / "back", filter="data")
+    prefix = "runs/nervenet-CentipedeSix-x"
+    part0, part2 = members["runs-nervenet-CentipedeSix-x-part0.tar.gz"], \
+        members["runs-nervenet-CentipedeSix-x-part2.tar.gz"]
+    assert f"{prefix}/best/checkpoint.npz" in part0 and f"{prefix}/summary.json" in part0
+    assert not any("/best/" in m or m.endswith("summary.json") for m in part2)
+    assert {m.split("/")[2] for m in part2} == {"seed4"}
+    back = tmp_path / "back" / prefix
+    originals = sorted(p.relative_to(run) for p in run.rglob("*") if p.is_file())
+    assert sorted(p.relative_to(back) for p in back.rglob("*") if p.is_file()) == originals
+    with np.load(back / snap) as z:  # the optimiser state is gone, the weights are kept
+        assert sorted(z.files) == ["meta", "params/w"]
+        np.testing.assert_array_equal(z["params/w"], weights)
+    with np.load(back / "seed3" / "checkpoint.npz") as z:  # the final one keeps it, to resume
+        assert "optimizer/mu/w" in z.files
+    assert pretrain.slim_snapshots(run) == 0  # already slim: nothing rewritten
+
+
 def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     zero_shot = _script("zero_shot")
     calls = []
