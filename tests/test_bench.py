@@ -85,6 +85,34 @@ def test_prop_loops_are_a_grid_axis_for_the_gnns_only(tmp_path, monkeypatch):
     assert len(list(tmp_path.glob("*.json"))) == 3
 
 
+def test_rk4_loops_are_a_grid_axis_for_rk4_profiles_only(tmp_path, monkeypatch):
+    from nervenet_jax import cli
+
+    raws, trains = [], []
+
+    def raw_stepping(env, profile, n, steps, mode, pool, rk4_loop):
+        raws.append((profile, rk4_loop))
+        return {"raw_env_steps_per_s": 50.0, "raw_compile_s": 1.0, "batch_mode": "vmap",
+                "reset_pool": pool}
+
+    def training(cfg, seeds):
+        trains.append((cfg.profile, cfg.rk4_loop))
+        return {"train_env_steps_per_s": 40.0, "compile_s": 2.0, "train_wall_s": 0.5}
+
+    monkeypatch.setattr(bench, "raw_stepping", raw_stepping)
+    monkeypatch.setattr(bench, "training", training)
+    plan = bench.BenchPlan(envs=("SnakeThree",), models=("mlp",), num_envs=(2,), raw_steps=1,
+                           profiles=("faithful", "fast"), rk4_loop=("rolled", "mjx"))
+    recs = bench.run(plan, tmp_path)
+    expected = [("faithful", "rolled"), ("faithful", "mjx"), ("fast", "rolled")]
+    assert raws == trains == expected  # Euler (fast) is timed once, whatever the RK4 loop
+    assert [r.get("rk4_loop") for r in recs] == ["rolled", "mjx", None]
+    names = sorted(f.name for f in tmp_path.glob("*.json"))
+    assert len(names) == 3 and sum("_rolled_faithful_" in n for n in names) == 1
+    assert bench.BenchPlan.from_args(cli.build_parser().parse_args(
+        ["bench", "--rk4-loop", "mjx,rolled"])).rk4_loop == ("mjx", "rolled")
+
+
 def test_gnn_variants_get_their_own_file_names(tmp_path):
     rec = {"device": "NVIDIA H100 80GB HBM3", "env": "CentipedeSix", "model": "nervenet",
            "profile": "fast", "num_envs": 4096, "seeds": 1, "message_passing": "dense",

@@ -69,6 +69,50 @@ def test_fast_profile_changes_only_solver_settings():
     assert fast.profile == "fast"
 
 
+def test_rk4_loop_choice():
+    from mujoco import mjx
+
+    from nervenet_jax.envs.integrate import rk4_step, rolled_rk4_problem
+
+    assert envs.make("SnakeThree").physics_step is rk4_step  # the default under RK4
+    assert envs.make("SnakeThree", rk4_loop="mjx").physics_step is mjx.step
+    assert envs.make("SnakeThree", profile="fast").physics_step is mjx.step  # Euler
+    with pytest.raises(ValueError, match="rk4_loop"):
+        envs.make("SnakeThree", rk4_loop="unrolled")
+    sensed = mujoco.MjModel.from_xml_string(
+        '<mujoco><option integrator="RK4"/><worldbody><body><joint name="j" type="hinge"/>'
+        '<geom size="0.1"/></body></worldbody><sensor><jointpos joint="j"/></sensor></mujoco>')
+    assert "sensors" in rolled_rk4_problem(sensed)
+    sensed.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    assert "RK4" in rolled_rk4_problem(sensed)
+
+
+def test_rolled_rk4_matches_mjx_step(quick_jit):
+    """The rolled stage loop is MJX's RK4 step: same state after each physics step (a free
+    root joint, so the rotation correction runs; contacts from the first steps)."""
+    from mujoco import mjx
+
+    from nervenet_jax.envs.integrate import rk4_step
+
+    env = envs.make("CentipedeFour")
+    m = env.mjx_model
+    d = env.reset(jax.random.PRNGKey(1)).data
+    d = d.replace(ctrl=jnp.asarray(np.random.default_rng(0).uniform(-1, 1, env.action_size),
+                                   jnp.float32))
+    ours, theirs = quick_jit(rk4_step), quick_jit(mjx.step)
+    a = b = d
+    for k in range(8):
+        a, b = ours(m, a), theirs(m, b)
+        if k == 0:  # one step from the same state: equal to float32 rounding
+            np.testing.assert_allclose(np.asarray(a.qpos), np.asarray(b.qpos), atol=1e-6)
+        for field in ("qpos", "qvel", "act", "qacc", "qacc_warmstart", "actuator_length"):
+            x, y = np.asarray(getattr(a, field)), np.asarray(getattr(b, field))
+            scale = max(1.0, float(np.abs(y).max(initial=0.0)))
+            np.testing.assert_allclose(x, y, atol=1e-4 * scale, err_msg=f"{field}, step {k}")
+        assert float(a.time) == float(b.time)
+    assert float(jnp.abs(b.qpos - d.qpos).max()) > 1e-4  # the body moved
+
+
 def test_reset_state(centipede):
     env, reset, _ = centipede
     s = reset(jax.random.PRNGKey(0))

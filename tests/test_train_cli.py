@@ -184,6 +184,7 @@ def test_invalid_configs_are_rejected_before_compiling():
                      (dict(reset_pool=-1), "reset_pool"), (dict(obs_norm="node"), "obs_norm"),
                      (dict(value_warmup=3), "value_warmup"), (dict(value_warmup=-1), "warmup"),
                      (dict(matmul_precision="tf32"), "matmul_precision"),
+                     (dict(rk4_loop="unroll"), "rk4_loop"),
                      (dict(model="mlp", typed_matmul="loop"), "typed_matmul"),
                      (dict(direction_decay=1.0), "edge_direction"),
                      (dict(edge_direction="tied", direction_decay=-1.0), "direction_decay"),

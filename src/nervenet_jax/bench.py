@@ -46,6 +46,7 @@ class BenchPlan:
     weight_grad: tuple[str, ...] = (TrainConfig.weight_grad,)
     prop_loop: tuple[str, ...] = (TrainConfig.prop_loop,)
     reset_pool: int = 0
+    rk4_loop: tuple[str, ...] = (TrainConfig.rk4_loop,)
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> BenchPlan:
@@ -61,7 +62,7 @@ class BenchPlan:
                    matmul_precision=split(args.matmul_precision),
                    typed_matmul=args.typed_matmul, layout=args.layout,
                    weight_grad=split(args.weight_grad), prop_loop=split(args.prop_loop),
-                   reset_pool=args.reset_pool)
+                   reset_pool=args.reset_pool, rk4_loop=split(args.rk4_loop))
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -101,6 +102,10 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reset-pool", type=int, default=0,
                    help="restart finished episodes from a pool of this many initial states "
                    "(TrainConfig.reset_pool; 0: fresh resets)")
+    p.add_argument("--rk4-loop", default=TrainConfig.rk4_loop,
+                   help="comma-separated ways to step RK4 (the faithful profile): rolled (one "
+                   "compiled force evaluation), mjx (mjx.step) (TrainConfig.rk4_loop); each is "
+                   "timed as raw stepping and training")
     p.add_argument("--out", default="benchmarks/results", help="folder for the JSON records")
     p.add_argument("--render", metavar="RECORDS", default=None,
                    help="run nothing: render the records of this folder into --doc (a table "
@@ -305,10 +310,11 @@ def profile_scopes(compiled: Any, *args: Any, scopes: Sequence[str],
 
 
 def raw_program(env_name: str, profile: str, num_envs: int, steps: int,
-                batch_mode: str = "auto", reset_pool: int = 0) -> tuple[Any, float, str]:
+                batch_mode: str = "auto", reset_pool: int = 0,
+                rk4_loop: str = TrainConfig.rk4_loop) -> tuple[Any, float, str]:
     """The compiled raw-stepping loop (``fn(key) -> rewards``: ``steps`` env steps of
     ``num_envs`` envs under uniform random actions), its compile seconds and batching mode."""
-    env = envs.make(env_name, profile=profile)
+    env = envs.make(env_name, profile=profile, rk4_loop=rk4_loop)
     batched = envs.Batched(envs.AutoReset(env), batch_mode)
 
     def run(key):
@@ -333,14 +339,15 @@ def raw_program(env_name: str, profile: str, num_envs: int, steps: int,
 
 
 def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
-                 batch_mode: str = "auto", reset_pool: int = 0) -> dict[str, float]:
+                 batch_mode: str = "auto", reset_pool: int = 0,
+                 rk4_loop: str = TrainConfig.rk4_loop) -> dict[str, float]:
     """Env steps/s under uniform random actions, and the compile time of the stepping loop.
 
     ``reset_pool`` > 0: episodes restart from a pool of initial states, as in training with
     ``TrainConfig.reset_pool``.
     """
     fn, compile_s, mode = raw_program(env_name, profile, num_envs, steps, batch_mode,
-                                      reset_pool)
+                                      reset_pool, rk4_loop)
     jax.block_until_ready(fn(jax.random.PRNGKey(1)))  # warm
     t0 = time.perf_counter()
     jax.block_until_ready(fn(jax.random.PRNGKey(2)))
@@ -375,16 +382,18 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
     records = []
     device = device_name()
     for env_name in plan.envs:
-        for profile in plan.profiles:
+        for profile, rk4 in [(p, loop) for p in plan.profiles for loop in _rk4_loops(plan, p)]:
             for n in plan.num_envs:
                 if plan.raw_steps > 0:
                     raw = raw_stepping(env_name, profile, n, plan.raw_steps, plan.batch_mode,
-                                       plan.reset_pool)
+                                       plan.reset_pool, rk4 or TrainConfig.rk4_loop)
                 elif plan.skip_train:
                     raise ValueError("--skip-train with --raw-steps 0 measures nothing; give "
                                      "--raw-steps a positive number of env steps")
                 else:  # training only: large agents, whose every compile is minutes
                     raw = {"raw_env_steps_per_s": None, "reset_pool": plan.reset_pool}
+                if rk4:
+                    raw["rk4_loop"] = rk4
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
@@ -404,7 +413,8 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                                           matmul_precision=prec,
                                           typed_matmul=plan.typed_matmul,
                                           layout=plan.layout, weight_grad=wg,
-                                          prop_loop=loop, reset_pool=plan.reset_pool)
+                                          prop_loop=loop, reset_pool=plan.reset_pool,
+                                          rk4_loop=rk4 or TrainConfig.rk4_loop)
                         tr = training(cfg, s)
                         if s == 1:
                             one_seed_wall[(model, mp, prec, wg, loop)] = tr["train_wall_s"]
@@ -421,6 +431,15 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                 if not models and out_dir is not None:
                     _write(records[-1], out_dir)
     return records
+
+
+def _rk4_loops(plan: BenchPlan, profile: str) -> tuple[str | None, ...]:
+    """The RK4 loops to time under ``profile`` (``(None,)`` where it does not integrate with
+    RK4: the loop does not matter there). A profile without an integrator keeps the MJCF's,
+    RK4 for every agent here."""
+    if envs.PROFILES[profile].integrator not in (None, "rk4"):
+        return (None,)
+    return plan.rk4_loop
 
 
 def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
@@ -463,6 +482,8 @@ def variant(record: dict) -> str:
         parts.append(record["prop_loop"])
     if record.get("reset_pool"):
         parts.append(f"pool{record['reset_pool']}")
+    if record.get("rk4_loop") == "rolled":  # records without it (before session 45): mjx.step
+        parts.append("rolled")
     if record.get("batch_mode") == "map":  # envs one at a time (deep bodies on CPU)
         parts.append("map")
     return "_".join(parts)

@@ -107,6 +107,9 @@ class TrainConfig:
     prop_loop: str = "unroll"
     # physics
     profile: str = "faithful"
+    # how RK4 (the faithful profile) is stepped: rolled (the four stages in one loop, MJX's
+    # forward dynamics compiled once, envs/integrate.py) or mjx (mjx.step: compiled four times)
+    rk4_loop: str = "rolled"
     max_episode_steps: int = 1000
     batch_mode: str = "auto"
     # >0: finished episodes restart from a pool of this many initial states sampled once per
@@ -186,6 +189,9 @@ class TrainConfig:
         if self.profile not in envs.PROFILES:
             raise ValueError(f"unknown profile {self.profile!r}; choose one of "
                              f"{sorted(envs.PROFILES)}")
+        if self.rk4_loop not in envs.RK4_LOOPS:
+            raise ValueError(f"unknown rk4_loop {self.rk4_loop!r}; choose one of "
+                             f"{list(envs.RK4_LOOPS)}")
         if self.batch_mode not in envs.wrappers.BATCH_MODES:
             raise ValueError(f"unknown batch_mode {self.batch_mode!r}; choose one of "
                              f"{list(envs.wrappers.BATCH_MODES)}")
@@ -337,7 +343,8 @@ def over_runs(train: Callable, batching: str | None = None) -> Callable:
 def make_setup(config: TrainConfig) -> Setup:
     """Build the env, its graph (the star graph for TreeNet) and the network."""
     config.validate()
-    env = envs.make(config.env, profile=config.profile, max_steps=config.max_episode_steps)
+    env = envs.make(config.env, profile=config.profile, max_steps=config.max_episode_steps,
+                    rk4_loop=config.rk4_loop)
     graph = graph_lib.from_mjcf(env.mj_model, env.obs_spec, star=config.model == "treenet",
                                 name=config.env)
     padded = graph_lib.pad(graph)

@@ -17,12 +17,13 @@ from nervenet_jax.envs.base import (
     apply_profile,
 )
 from nervenet_jax.envs.centipede import Centipede
+from nervenet_jax.envs.integrate import RK4_LOOPS
 from nervenet_jax.envs.snake import Snake
 from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
 from nervenet_jax.graph import ObsSpec
 
 __all__ = ["AutoReset", "Batched", "Centipede", "METRIC_KEYS", "MjxEnv", "PROFILES",
-           "PhysicsProfile", "Snake", "State", "family", "host", "make", "names",
+           "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "family", "host", "make", "names",
            "resolve_batch_mode"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
@@ -47,11 +48,13 @@ def _unknown(name: str) -> str:
 
 def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
          max_steps: int = 1000, integrator: str | None = None, iterations: int | None = None,
-         ls_iterations: int | None = None, **overrides: Any) -> MjxEnv:
+         ls_iterations: int | None = None, rk4_loop: str = "rolled",
+         **overrides: Any) -> MjxEnv:
     """The environment ``name`` (see ``names()``) under a physics ``profile``.
 
     ``integrator``, ``iterations`` and ``ls_iterations`` override the profile's solver
-    settings; further keyword arguments override the task's fields (e.g. ``survive_bonus``).
+    settings; ``rk4_loop`` picks how RK4 is stepped (``MjxEnv.rk4_loop``); further keyword
+    arguments override the task's fields (e.g. ``survive_bonus``).
     """
     models = assets.all_models()
     if name not in models:
@@ -63,7 +66,7 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
                              ls_iterations=ls_iterations)
     fam = family(name)
     size = _WORD_TO_NUMBER[name[len(fam):]]
-    common = dict(name=name, mj_model=mj_model, max_steps=max_steps,
+    common = dict(name=name, mj_model=mj_model, max_steps=max_steps, rk4_loop=rk4_loop,
                   profile=profile if isinstance(profile, str) else "custom")
     try:
         if fam == "Snake":

@@ -17,6 +17,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from nervenet_jax.envs.integrate import RK4_LOOPS, rk4_step, rolled_rk4_problem
 from nervenet_jax.graph import AgentGraph, ObsSpec, from_mjcf
 
 METRIC_KEYS = ("forward_reward", "ctrl_cost", "contact_cost", "x_position", "distance",
@@ -107,14 +108,27 @@ class MjxEnv:
     max_steps: int
     obs_spec: ObsSpec
     profile: str = "faithful"
+    # RK4 only: "rolled" evaluates the four stages in one loop, compiling MJX's forward
+    # dynamics once (envs/integrate.py); "mjx" calls mjx.step, which compiles them four times
+    rk4_loop: str = "rolled"
 
     def __post_init__(self) -> None:
+        if self.rk4_loop not in RK4_LOOPS:
+            raise ValueError(f"unknown rk4_loop {self.rk4_loop!r}; choose one of {RK4_LOOPS}")
+        rk4 = self.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+        problem = rolled_rk4_problem(self.mj_model)
+        if self.rk4_loop == "rolled" and rk4 and problem:
+            raise ValueError(f"{self.name}: {problem}; pass rk4_loop='mjx' (mjx.step)")
         object.__setattr__(self, "mjx_model", mjx.put_model(self.mj_model, impl="jax"))
         object.__setattr__(self, "graph", from_mjcf(self.mj_model, self.obs_spec, name=self.name))
+        rolled = self.rk4_loop == "rolled" and rk4
+        object.__setattr__(self, "physics_step", rk4_step if rolled else mjx.step)
 
     # -- interface --------------------------------------------------------------------------
     mjx_model: mjx.Model = dataclasses.field(init=False, repr=False)
     graph: AgentGraph = dataclasses.field(init=False, repr=False)
+    # (mjx.Model, mjx.Data) -> mjx.Data: one physics step (rk4_step or mjx.step)
+    physics_step: Any = dataclasses.field(init=False, repr=False)
 
     @property
     def observation_size(self) -> int:
@@ -146,7 +160,7 @@ class MjxEnv:
         data = state.data.replace(ctrl=action)
 
         def physics_step(d: mjx.Data, _: Any) -> tuple[mjx.Data, None]:
-            return mjx.step(self.mjx_model, d), None
+            return self.physics_step(self.mjx_model, d), None
 
         data, _ = jax.lax.scan(physics_step, data, None, length=self.frame_skip)
         data = self._post_step(data)
