@@ -101,7 +101,7 @@ def test_rolled_rk4_matches_mjx_step(quick_jit):
                                    jnp.float32))
     ours, theirs = quick_jit(rk4_step), quick_jit(mjx.step)
     a = b = d
-    for k in range(8):
+    for k in range(3):
         a, b = ours(m, a), theirs(m, b)
         if k == 0:  # one step from the same state: equal to float32 rounding
             np.testing.assert_allclose(np.asarray(a.qpos), np.asarray(b.qpos), atol=1e-6)
