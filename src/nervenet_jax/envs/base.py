@@ -116,12 +116,11 @@ class MjxEnv:
         if self.rk4_loop not in RK4_LOOPS:
             raise ValueError(f"unknown rk4_loop {self.rk4_loop!r}; choose one of {RK4_LOOPS}")
         rk4 = self.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-        problem = rolled_rk4_problem(self.mj_model)
-        if self.rk4_loop == "rolled" and rk4 and problem:
+        rolled = self.rk4_loop == "rolled" and rk4  # the loop matters under RK4 only
+        if rolled and (problem := rolled_rk4_problem(self.mj_model)):
             raise ValueError(f"{self.name}: {problem}; pass rk4_loop='mjx' (mjx.step)")
         object.__setattr__(self, "mjx_model", mjx.put_model(self.mj_model, impl="jax"))
         object.__setattr__(self, "graph", from_mjcf(self.mj_model, self.obs_spec, name=self.name))
-        rolled = self.rk4_loop == "rolled" and rk4
         object.__setattr__(self, "physics_step", rk4_step if rolled else mjx.step)
 
     # -- interface --------------------------------------------------------------------------
