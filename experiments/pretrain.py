@@ -25,8 +25,6 @@ import tarfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 COMMON = dict(num_envs=1024, unroll_length=16, num_minibatches=8, update_epochs=4,
               prop_steps=2, profile="fast", checkpoint_every=25)
 SNAKE = dict(COMMON, gamma=0.999)
@@ -193,18 +191,9 @@ def slim_snapshots(run: Path) -> int:
     from, and it keeps its optimiser state. A slim snapshot is a third of the size. Returns the
     number of snapshots rewritten.
     """
-    count = 0
-    for folder in _snapshots(run):
-        file = folder / "checkpoint.npz"
-        with np.load(file, allow_pickle=False) as z:
-            if not any(k.startswith("optimizer/") for k in z.files):
-                continue
-            arrays = {k: z[k] for k in z.files if not k.startswith("optimizer/")}
-        tmp = folder / ".slim.npz"
-        np.savez(tmp, **arrays)
-        os.replace(tmp, file)
-        count += 1
-    return count
+    from nervenet_jax.checkpoint import drop_optimizer  # jax imported, no GPU touched
+
+    return sum(drop_optimizer(folder) for folder in _snapshots(run))
 
 
 def seed_groups(run: Path, per_archive: int = SEEDS_PER_ARCHIVE) -> list[list[str]]:

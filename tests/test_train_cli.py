@@ -333,6 +333,15 @@ def test_checkpoint_keeps_the_optimiser_and_resume_picks_what_carries_over(tmp_p
     for a, b in zip(jax.tree_util.tree_leaves(opt), jax.tree_util.tree_leaves(new.optimizer),
                     strict=True):
         np.testing.assert_array_equal(a, b)
+    # dropping the optimiser state keeps the rest as it was, and is done once
+    slim = tmp_path / "slim"
+    checkpoint.save(slim, TINY, params, stats, optimizer=opt, seed=0)
+    assert checkpoint.drop_optimizer(slim) and not checkpoint.drop_optimizer(slim)
+    dropped = checkpoint.load(slim)
+    assert dropped.optimizer is None and dropped.meta == new.meta
+    for a, b in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(dropped.params),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
     # the same settings: the adapted learning rate and KL coefficient go on
     start, note = resume_start(TINY, new)
     assert float(start.optimizer.lr) == pytest.approx(2.5e-5) and "adapted" in note

@@ -28,6 +28,7 @@ from nervenet_jax.train import OptimizerState, TrainConfig, make_optimizer, make
 
 FILENAME = "checkpoint.npz"
 FORMAT_VERSION = 1
+OPTIMIZER_PREFIX = "optimizer"
 
 
 class Checkpoint(NamedTuple):
@@ -58,11 +59,15 @@ def save(directory: str | os.PathLike, config: TrainConfig, params: Any,
     arrays = {**_flatten("params", params), **_flatten("obs_stats", obs_stats._asdict()),
               "meta": np.array(json.dumps(meta))}
     if optimizer is not None:
-        arrays.update(_flatten("optimizer", optimizer._asdict()))
+        arrays.update(_flatten(OPTIMIZER_PREFIX, optimizer._asdict()))
+    return _write_atomic(out / FILENAME, arrays)
+
+
+def _write_atomic(target: Path, arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` as an npz at ``target`` through a temporary file in its folder."""
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
-    target = out / FILENAME
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=".checkpoint-", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".checkpoint-", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(buffer.getvalue())
@@ -74,6 +79,18 @@ def save(directory: str | os.PathLike, config: TrainConfig, params: Any,
             os.unlink(tmp)
         raise
     return target
+
+
+def drop_optimizer(path: str | os.PathLike) -> bool:
+    """Rewrite a checkpoint without its optimiser state (it then loads but cannot be resumed
+    with Adam's moments); returns whether there was any to drop."""
+    file = resolve(path)
+    with np.load(file, allow_pickle=False) as z:
+        if not any(k.startswith(OPTIMIZER_PREFIX + "/") for k in z.files):
+            return False
+        arrays = {k: z[k] for k in z.files if not k.startswith(OPTIMIZER_PREFIX + "/")}
+    _write_atomic(file, arrays)
+    return True
 
 
 def resolve(path: str | os.PathLike) -> Path:
@@ -124,10 +141,10 @@ def load(path: str | os.PathLike) -> Checkpoint:
     stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
                             for k in RunningStats._fields})
     optimizer = None
-    if any(k.startswith("optimizer/") for k in arrays):
+    if any(k.startswith(OPTIMIZER_PREFIX + "/") for k in arrays):
         opt_template = OptimizerState(make_optimizer(config).init(template), jnp.float32(0),
                                       jnp.float32(0))
-        optimizer = OptimizerState(**_fill(opt_template._asdict(), "optimizer", arrays, file))
+        optimizer = OptimizerState(**_fill(opt_template._asdict(), OPTIMIZER_PREFIX, arrays, file))
     return Checkpoint(config, params, stats, meta, optimizer)
 
 
