@@ -109,7 +109,7 @@ class TrainConfig:
     profile: str = "faithful"
     # how RK4 (the faithful profile) is stepped: rolled (the four stages in one loop, MJX's
     # forward dynamics compiled once, envs/integrate.py) or mjx (mjx.step: compiled four times)
-    rk4_loop: str = "rolled"
+    rk4_loop: str = envs.DEFAULT_RK4_LOOP
     max_episode_steps: int = 1000
     batch_mode: str = "auto"
     # >0: finished episodes restart from a pool of this many initial states sampled once per

@@ -17,14 +17,14 @@ from nervenet_jax.envs.base import (
     apply_profile,
 )
 from nervenet_jax.envs.centipede import Centipede
-from nervenet_jax.envs.integrate import RK4_LOOPS
+from nervenet_jax.envs.integrate import DEFAULT_RK4_LOOP, RK4_LOOPS
 from nervenet_jax.envs.snake import Snake
 from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
 from nervenet_jax.graph import ObsSpec
 
-__all__ = ["AutoReset", "Batched", "Centipede", "METRIC_KEYS", "MjxEnv", "PROFILES",
-           "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "family", "host", "make", "names",
-           "resolve_batch_mode"]
+__all__ = ["AutoReset", "Batched", "Centipede", "DEFAULT_RK4_LOOP", "METRIC_KEYS", "MjxEnv",
+           "PROFILES", "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "family", "host", "make",
+           "names", "resolve_batch_mode"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 
@@ -48,7 +48,7 @@ def _unknown(name: str) -> str:
 
 def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
          max_steps: int = 1000, integrator: str | None = None, iterations: int | None = None,
-         ls_iterations: int | None = None, rk4_loop: str = "rolled",
+         ls_iterations: int | None = None, rk4_loop: str = DEFAULT_RK4_LOOP,
          **overrides: Any) -> MjxEnv:
     """The environment ``name`` (see ``names()``) under a physics ``profile``.
 

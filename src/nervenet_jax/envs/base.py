@@ -17,7 +17,12 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from nervenet_jax.envs.integrate import RK4_LOOPS, rk4_step, rolled_rk4_problem
+from nervenet_jax.envs.integrate import (
+    DEFAULT_RK4_LOOP,
+    RK4_LOOPS,
+    rk4_step,
+    rolled_rk4_problem,
+)
 from nervenet_jax.graph import AgentGraph, ObsSpec, from_mjcf
 
 METRIC_KEYS = ("forward_reward", "ctrl_cost", "contact_cost", "x_position", "distance",
@@ -110,7 +115,7 @@ class MjxEnv:
     profile: str = "faithful"
     # RK4 only: "rolled" evaluates the four stages in one loop, compiling MJX's forward
     # dynamics once (envs/integrate.py); "mjx" calls mjx.step, which compiles them four times
-    rk4_loop: str = "rolled"
+    rk4_loop: str = DEFAULT_RK4_LOOP
 
     def __post_init__(self) -> None:
         if self.rk4_loop not in RK4_LOOPS:

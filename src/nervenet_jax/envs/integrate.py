@@ -24,6 +24,7 @@ from mujoco.mjx._src import scan as mjx_scan
 from mujoco.mjx._src.types import JointType
 
 RK4_LOOPS = ("mjx", "rolled")
+DEFAULT_RK4_LOOP = "rolled"  # the one place the default is written
 # Stage i starts from the step's state moved by _STAGE_A[i] x dt along stage i-1's slope
 # (stage 0 is the state itself) and is weighted by _STAGE_B[i] in the step.
 _STAGE_A = np.array([0.0, 0.5, 0.5, 1.0])
