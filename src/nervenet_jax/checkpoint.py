@@ -82,8 +82,8 @@ def _write_atomic(target: Path, arrays: dict[str, np.ndarray]) -> Path:
 
 
 def drop_optimizer(path: str | os.PathLike) -> bool:
-    """Rewrite a checkpoint without its optimiser state (it then loads but cannot be resumed
-    with Adam's moments); returns whether there was any to drop."""
+    """Rewrite a checkpoint without its optimiser state (it still loads; a resume from it starts
+    a fresh optimiser state); returns whether there was any to drop."""
     file = resolve(path)
     with np.load(file, allow_pickle=False) as z:
         if not any(k.startswith(OPTIMIZER_PREFIX + "/") for k in z.files):
