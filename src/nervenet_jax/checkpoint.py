@@ -31,6 +31,11 @@ FORMAT_VERSION = 1
 OPTIMIZER_PREFIX = "optimizer"
 
 
+def _is_optimizer_key(key: str) -> bool:
+    """Whether an npz entry holds optimiser state (saved under ``optimizer/``)."""
+    return key.startswith(OPTIMIZER_PREFIX + "/")
+
+
 class Checkpoint(NamedTuple):
     config: TrainConfig
     params: Any
@@ -86,9 +91,9 @@ def drop_optimizer(path: str | os.PathLike) -> bool:
     a fresh optimiser state); returns whether there was any to drop."""
     file = resolve(path)
     with np.load(file, allow_pickle=False) as z:
-        if not any(k.startswith(OPTIMIZER_PREFIX + "/") for k in z.files):
+        if not any(map(_is_optimizer_key, z.files)):
             return False
-        arrays = {k: z[k] for k in z.files if not k.startswith(OPTIMIZER_PREFIX + "/")}
+        arrays = {k: z[k] for k in z.files if not _is_optimizer_key(k)}
     _write_atomic(file, arrays)
     return True
 
@@ -141,7 +146,7 @@ def load(path: str | os.PathLike) -> Checkpoint:
     stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
                             for k in RunningStats._fields})
     optimizer = None
-    if any(k.startswith(OPTIMIZER_PREFIX + "/") for k in arrays):
+    if any(map(_is_optimizer_key, arrays)):
         opt_template = OptimizerState(make_optimizer(config).init(template), jnp.float32(0),
                                       jnp.float32(0))
         optimizer = OptimizerState(**_fill(opt_template._asdict(), OPTIMIZER_PREFIX, arrays, file))
