@@ -149,6 +149,8 @@ def run_job(spec: dict, out: Path) -> None:
     from nervenet_jax.runner import load_resume, run_training
     from nervenet_jax.train import TrainConfig
 
+    # caches the small programs only: JAX stores no program with host callbacks, and training
+    # reports its metrics by one (experiments/compile_cache.py)
     jax.config.update("jax_compilation_cache_dir", "/tmp/jax-cache")
     cfg = TrainConfig.from_dict(spec["config"])
     run_dir = out / "runs" / spec["name"]
