@@ -3,9 +3,11 @@
     python experiments/compile_cache.py --env SnakeThree --num-envs 16
 
 Each case runs twice, each time in a fresh process sharing one empty cache folder: the
-training program jitted from ``make_train(config)`` without a metrics callback, and the same
-with a callback (as ``nervenet-jax train`` builds it). It times the first call (compile and run),
-counts the cache entries written, and writes one JSON record (with the device name) to
+training program jitted from ``make_train(config)`` without a metrics callback (plain), the same
+with a callback (as ``nervenet-jax train --iterations-per-call 0`` builds it), and
+``runner.run_training`` in calls of 2 iterations that return their metrics (calls, as
+``nervenet-jax train`` runs by default). It times the first call (compile and run), counts the
+cache entries written, and writes one JSON record (with the device name) to
 benchmarks/results/compile_cache/. JAX does not store programs that contain host callbacks.
 """
 
@@ -27,8 +29,13 @@ cfg = TrainConfig(env=sys.argv[1], num_envs=int(sys.argv[2]), unroll_length=16,
                   total_steps=int(sys.argv[2]) * 16 * 4)
 callback = (lambda run, it, metrics: None) if sys.argv[3] == "callback" else None
 start = time.perf_counter()
-jax.block_until_ready(jax.jit(make_train(cfg, callback))(jax.random.PRNGKey(0)))
-print(json.dumps({"first_call_s": time.perf_counter() - start}))
+if sys.argv[3] == "calls":
+    from nervenet_jax.runner import run_training
+    compile_s = run_training(cfg, (0,), None, iterations_per_call=2)["compile_s"]
+    print(json.dumps({"first_call_s": time.perf_counter() - start, "compile_s": compile_s}))
+else:
+    jax.block_until_ready(jax.jit(make_train(cfg, callback))(jax.random.PRNGKey(0)))
+    print(json.dumps({"first_call_s": time.perf_counter() - start}))
 """
 
 
@@ -38,7 +45,8 @@ def _entries(folder: Path) -> int:
 
 
 def probe(env: str, num_envs: int, case: str, cache: Path) -> list[dict]:
-    """Two fresh processes of ``case`` ('plain' or 'callback') sharing the cache folder."""
+    """Two fresh processes of ``case`` ('plain', 'callback' or 'calls') sharing the cache
+    folder."""
     runs = []
     for attempt in (1, 2):
         before = _entries(cache)
@@ -60,7 +68,7 @@ def main() -> None:
 
     record = {"device": bench.device_name(), "env": args.env, "num_envs": args.num_envs,
               "unroll_length": 16, "iterations": 4, "cases": {}}
-    for case in ("plain", "callback"):
+    for case in ("plain", "callback", "calls"):
         with tempfile.TemporaryDirectory() as cache:
             record["cases"][case] = probe(args.env, args.num_envs, case, Path(cache))
     out = Path(args.out)

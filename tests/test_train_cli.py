@@ -37,6 +37,36 @@ def vmapped(quick_jit):
     return state, metrics, rows, snapshots
 
 
+def test_calls_of_a_few_iterations_train_as_the_one_program(vmapped, quick_jit):
+    """make_chunked: 3 iterations as calls of 2 (the last runs one and skips one) end where
+    the one program of the vmapped fixture ends, metrics and all."""
+    from nervenet_jax.train import make_chunked
+
+    state, metrics, _, _ = vmapped
+    cfg = dataclasses.replace(POOLED, checkpoint_every=2, value_warmup=1)
+    chunked = make_chunked(cfg, 2)
+    assert list(chunked.firsts()) == [0, 2]
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    hyper = Hyper.per_run(cfg, 3)
+    ts, pool = quick_jit(jax.vmap(chunked.start))(keys, hyper)
+    run = quick_jit(lambda t, h, p, first: jax.vmap(
+        lambda a, b, c: chunked.run(a, b, c, first))(t, h, p))
+    calls = []
+    for first in chunked.firsts():
+        ts, m = run(ts, hyper, pool, jnp.int32(first))
+        calls.append(m)
+    assert int(ts.iteration[0]) == 3 and calls[-1]["loss"].shape == (3, 2)
+    for a, b in zip(jax.tree_util.tree_leaves(state.params), jax.tree_util.tree_leaves(ts.params),
+                    strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+    for key in ("loss", "kl", "episode_return", "env_steps"):
+        joined = np.concatenate([np.asarray(m[key]) for m in calls], axis=1)[:, :3]
+        np.testing.assert_allclose(joined, np.asarray(metrics[key]), rtol=1e-3, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(calls[-1]["loss"])[:, 1], 0.0)  # the skipped one
+    with pytest.raises(ValueError, match="positive"):
+        make_chunked(cfg, 0)
+
+
 def test_periodic_snapshots_per_seed(vmapped):
     state, _, _, snapshots = vmapped
     # 3 iterations, every 2nd: one snapshot per seed, after iteration 2, not the final params
@@ -246,16 +276,44 @@ def test_evaluation_backends_agree(vmapped):
         ["mujoco", "mujoco", "mjx"]
 
 
-def test_cli_train_evaluate_plot(tmp_path, capsys):
-    run = tmp_path / "run"
+@pytest.fixture
+def compile_cache(tmp_path):
+    """A persistent compilation cache in ``tmp_path`` for one test, and its hits; then none."""
+    from jax.experimental.compilation_cache import compilation_cache
+
+    hits = []
+
+    def listen(event: str, **kwargs) -> None:
+        if event == "/jax/compilation_cache/cache_hits":
+            hits.append(event)
+
+    min_time = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    jax.monitoring.register_event_listener(listen)
+    yield tmp_path / "xla", hits
+    jax.monitoring.unregister_event_listener(listen)
+    jax.config.update("jax_compilation_cache_dir", None)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", min_time)
+    compilation_cache.reset_cache()
+
+
+def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
+    run, (cache, hits) = tmp_path / "run", compile_cache
     args = ["train", "--env", "SnakeThree", "--model", "nervenet", "--seeds", "0,1",
             "--total-steps", "256", "--num-envs", "8", "--unroll-length", "16",
             "--num-minibatches", "2", "--update-epochs", "1", "--prop-steps", "2",
-            "--profile", "fast", "--max-episode-steps", "20", "--reset-pool", "4", "--out",
-            str(run), "--no-progress"]
-    assert main(args) == 0
+            "--profile", "fast", "--max-episode-steps", "20", "--reset-pool", "4",
+            "--compile-cache", str(cache), "--no-progress"]
+    assert main(args + ["--out", str(run)]) == 0
     out = capsys.readouterr().out
-    assert "compiled the whole training program" in out
+    assert "compiled the training program (a start and a call of 2 iterations)" in out
+    # no host callbacks: the cache keeps both programs, and the same run again loads them
+    programs = sorted(p.name.split("-")[0] for p in cache.iterdir())
+    assert "jit_run" in programs and len(programs) >= 2, programs
+    assert not hits
+    assert main(args + ["--out", str(tmp_path / "again")]) == 0
+    assert len(hits) >= 2
+    capsys.readouterr()
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["config"]["env"] == "SnakeThree" and cfg["seeds"] == [0, 1]
     for s in (0, 1):
@@ -285,7 +343,7 @@ def test_cli_train_evaluate_plot(tmp_path, capsys):
     more = tmp_path / "more"
     assert main(["train", "--resume", str(run), "--total-steps", "128", "--learning-rate",
                  "1e-12", "--checkpoint-every", "1", "--keep-snapshots", "--out", str(more),
-                 "--no-progress"]) == 0
+                 "--compile-cache", str(cache), "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "resuming" in out and "settings changed from the checkpoint's: learning_rate" in out
     assert "-> 1e-12" in out and "value function" not in out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 import typing
@@ -157,11 +158,20 @@ def cmd_train(args: argparse.Namespace) -> int:
                   f"steps/s {row['steps_per_s']:.0f}",
                   flush=True)
 
+    calls = args.iterations_per_call
+    if calls < 0:
+        raise ValueError(f"--iterations-per-call must be >= 0 (0: the whole run as one "
+                         f"program), got {calls}")
+    cache = use_compile_cache(args.compile_cache)
+
     def on_compiled(seconds: float) -> None:
-        print(f"compiled the whole training program in {seconds:.1f} s", flush=True)
+        shape = (f"a start and a call of {min(calls, cfg.num_iterations)} iterations" if calls
+                 else "the whole run as one program")
+        print(f"compiled the training program ({shape}) in {seconds:.1f} s"
+              + (f"; compile cache {cache}" if cache else ""), flush=True)
 
     result = run_training(cfg, seeds, out, on_row, on_compiled, resume=resume,
-                          keep_snapshots=args.keep_snapshots)
+                          keep_snapshots=args.keep_snapshots, iterations_per_call=calls)
     if bar is not None:
         bar.close()
     finals = {s: round(v["final_return"], 2) for s, v in result["seeds"].items()}
@@ -170,6 +180,25 @@ def cmd_train(args: argparse.Namespace) -> int:
           f"all seeds); final return by seed {finals}; best seed {result['best_seed']}")
     print(f"checkpoints: {out}/seed*/checkpoint.npz, best: {out}/best/checkpoint.npz")
     return 0
+
+
+def default_compile_cache() -> str:
+    """Where ``train`` keeps compiled programs: $NERVENET_JAX_COMPILE_CACHE, else
+    ~/.cache/nervenet-jax/xla."""
+    return os.environ.get("NERVENET_JAX_COMPILE_CACHE",
+                          str(Path.home() / ".cache" / "nervenet-jax" / "xla"))
+
+
+def use_compile_cache(path: str) -> str | None:
+    """Point JAX's persistent compilation cache at ``path`` ('none': leave JAX's setting, e.g.
+    $JAX_COMPILATION_CACHE_DIR, as it is); returns the folder in use. JAX opens the cache once
+    per process: the first folder a process compiles with stays its folder."""
+    import jax
+
+    if path.lower() != "none":
+        Path(path).expanduser().mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", str(Path(path).expanduser()))
+    return jax.config.jax_compilation_cache_dir
 
 
 def _progress(total: int, disabled: bool):
@@ -348,6 +377,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "checkpoint as seed<k>/snapshots/step<env steps>/, not only the latest "
                    "(needs --checkpoint-every)")
     t.add_argument("--no-progress", action="store_true", help="print lines, no progress bar")
+    t.add_argument("--iterations-per-call", type=_number, default=10, metavar="N",
+                   help="run training as calls of N iterations that return their metrics (the "
+                   "compile cache can keep them; metrics and periodic checkpoints are written "
+                   "after each call); 0: the whole run as one program that reports every "
+                   "iteration by host callbacks, which no cache keeps (default 10)")
+    t.add_argument("--compile-cache", default=default_compile_cache(), metavar="DIR",
+                   help="JAX's persistent compilation cache: a second run of the same settings "
+                   "loads its programs instead of compiling them ('none': JAX's own setting; "
+                   "default $NERVENET_JAX_COMPILE_CACHE or ~/.cache/nervenet-jax/xla)")
     add_config_flags(t)
     t.set_defaults(fn=cmd_train)
 

@@ -18,7 +18,10 @@ from nervenet_jax.train import (
     Hyper,
     Init,
     OptimizerState,
+    Setup,
     TrainConfig,
+    TrainState,
+    make_chunked,
     make_setup,
     make_train,
     over_runs,
@@ -46,7 +49,10 @@ class MetricsWriter:
                 d.mkdir(parents=True, exist_ok=True)
                 self.files[s] = open(d / "metrics.jsonl", "w")
 
-    def __call__(self, run: int, iteration: int, metrics: dict[str, float]) -> None:
+    def __call__(self, run: int, iteration: int, metrics: dict[str, float],
+                 seconds: float | None = None) -> None:
+        """One iteration's row; ``seconds`` is its duration when known (rows that reach the
+        host together, from a call of several iterations), else the time since the last row."""
         now = time.perf_counter()
         seed = self.seeds[run] if run < len(self.seeds) else run
         # Under vmap every seed reports each iteration: count the batch's steps once per round.
@@ -54,7 +60,7 @@ class MetricsWriter:
         clock = run if self.parallel else -1
         prev = self.last.get(clock, self.start)
         self.last[clock] = now
-        dt = max(now - prev, 1e-9)
+        dt = max(now - prev if seconds is None else seconds, 1e-9)
         together = self.parallel and len(self.seeds) > 1
         if self.offsets.get(seed) and "env_steps" in metrics:
             metrics = dict(metrics, env_steps=metrics["env_steps"] + self.offsets[seed])
@@ -161,7 +167,7 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
                  on_row: Callable[[int, dict], None] | None = None,
                  on_compiled: Callable[[float], None] | None = None,
                  resume: dict[int, checkpoint.Checkpoint] | None = None,
-                 keep_snapshots: bool = False) -> dict[str, Any]:
+                 keep_snapshots: bool = False, iterations_per_call: int = 0) -> dict[str, Any]:
     """Train ``config`` for every seed in one program (vmapped; on CPU one after another, see
     ``train.runs_batching``), write metrics and checkpoints to ``out``.
 
@@ -172,6 +178,13 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     ``keep_snapshots`` every periodic checkpoint is also kept as
     ``seed<k>/snapshots/step<env steps>/`` (for studying how transfer changes along training),
     not only overwritten.
+
+    ``iterations_per_call`` 0 compiles the whole run as one program that reports by host
+    callbacks (``make_train``); N > 0 compiles a start and a call of N iterations
+    (``make_chunked``) that return their metrics, so JAX's persistent compilation cache can keep
+    them (a second run of the same config skips most of the compile). Metrics then reach the
+    files N iterations at a time, and a periodic checkpoint is saved at the end of the call in
+    which its iteration falls.
     """
     config.validate()
     seeds = list(seeds)
@@ -213,7 +226,6 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
                             seed=seed, final_return=recent_return(writer.rows.get(seed, [])),
                             env_steps=steps, partial=True, device=device, **extra)
 
-    train = make_train(config, writer, setup, on_params=snapshot)
     # A resumed seed gets a fresh key stream (its start key folded with the steps already done).
     keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), offsets[s]) if resume
                       else jax.random.PRNGKey(s) for s in seeds])
@@ -221,13 +233,21 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     if resume is not None:
         args += (stack_inits([resume_start(config, resume[s])[0] for s in seeds]),)
     t0 = time.perf_counter()
-    compiled = jax.jit(over_runs(train, batching)).lower(*args).compile()
+    if iterations_per_call:
+        go = _compile_calls(config, setup, iterations_per_call, batching, args, writer,
+                            snapshot)
+    else:
+        compiled = jax.jit(over_runs(make_train(config, writer, setup, on_params=snapshot),
+                                     batching)).lower(*args).compile()
+
+        def go() -> TrainState:
+            return compiled(*args)[0]
     compile_s = time.perf_counter() - t0
     if on_compiled is not None:
         on_compiled(compile_s)
     writer.start = time.perf_counter()
     try:
-        state, _ = compiled(*args)
+        state = go()
         jax.block_until_ready(state.params)
     finally:
         writer.close()
@@ -255,9 +275,52 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
                         final_return=finals[best]["final_return"],
                         env_steps=steps_done(best, config.num_iterations), **extra)
         summary = {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best,
+                   "iterations_per_call": iterations_per_call,
                    "env_steps_per_seed": config.num_iterations * config.steps_per_iteration,
                    "device": device, **extra,
                    "final_return": {str(s): finals[s]["final_return"] for s in seeds}}
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best, "seeds": finals,
             "rows": writer.rows}
+
+
+def _compile_calls(config: TrainConfig, setup: Setup, length: int, batching: str, args: tuple,
+                   writer: MetricsWriter, snapshot: Callable[..., None]
+                   ) -> Callable[[], TrainState]:
+    """Compile ``make_chunked``'s start and call over the runs in ``args`` (keys, hyper and
+    maybe starting points); return the loop that runs them, feeding ``writer`` after each call
+    and ``snapshot(run, iteration, params, obs_stats, optimizer)`` when a checkpoint is due."""
+    chunked = make_chunked(config, length, setup)
+    runs, every = len(args[0]), config.checkpoint_every
+
+    def run(ts: TrainState, hyper: Hyper, pool: Any, first: jax.Array):
+        return over_runs(lambda t, h, p: chunked.run(t, h, p, first), batching)(ts, hyper, pool)
+
+    lowered = jax.jit(over_runs(chunked.start, batching)).lower(*args)
+    start = lowered.compile()
+    ts_info, pool_info = lowered.out_info
+    call = jax.jit(run, donate_argnums=0).lower(
+        ts_info, args[1], pool_info, jax.ShapeDtypeStruct((), jnp.int32)).compile()
+
+    def go() -> TrainState:
+        ts, pool = start(*args)
+        for first in chunked.firsts():
+            t0 = time.perf_counter()
+            ts, metrics = call(ts, args[1], pool, jnp.int32(first))
+            metrics = jax.device_get(metrics)
+            n = min(chunked.length, chunked.num_iterations - first)
+            # seconds per iteration of one run (under lax.map the runs go one after another)
+            seconds = (time.perf_counter() - t0) / n / (1 if writer.parallel else runs)
+            for r in range(runs):
+                for j in range(n):
+                    writer(r, first + j + 1, {k: float(v[r, j]) for k, v in metrics.items()},
+                           seconds=seconds)
+            if every and (first + n) // every > first // every:
+                host = jax.device_get((ts.params, ts.obs_stats,
+                                       OptimizerState(ts.opt_state, ts.lr, ts.kl_coef)))
+                for r in range(runs):
+                    params, stats, optimizer = jax.tree_util.tree_map(lambda x, r=r: x[r], host)
+                    snapshot(r, first + n, params, stats, optimizer)
+        return ts
+
+    return go

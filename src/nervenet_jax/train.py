@@ -3,7 +3,9 @@
 Reset, rollouts (a ``lax.scan`` over batched env steps), GAE, the epochs of minibatch updates
 and every iteration of the run are inside ``train``, so ``jax.jit(train)`` compiles the run and
 ``jax.jit(jax.vmap(train))(keys)`` trains many seeds (or learning rates) at once. Metrics reach
-the host each iteration through ``jax.debug.callback``.
+the host each iteration through ``jax.debug.callback``. ``make_chunked`` cuts the same run into
+calls of a few iterations each that return their metrics instead: no host callbacks, so JAX's
+persistent compilation cache can keep the program.
 """
 
 from __future__ import annotations
@@ -451,6 +453,19 @@ MetricsCallback = Callable[[int, int, dict[str, float]], None]
 ParamsCallback = Callable[[int, int, Any, RunningStats, OptimizerState], None]
 
 
+class Program(NamedTuple):
+    """The pieces a training run is made of (``make_program``): ``start(key, hyper=None,
+    init=None) -> (TrainState, pool)`` resets the envs and builds the first state (``pool``: the
+    reset pool, ``None`` without one); ``iteration(ts, hyper, pool) -> (ts, metrics)`` is one
+    rollout and PPO update; ``snapshot(i, ts, hyper)`` hands the parameters to ``on_params``
+    after scan index ``i`` when a periodic checkpoint is due (a no-op without ``on_params``)."""
+
+    start: Callable[..., tuple[TrainState, Any]]
+    iteration: Callable[[TrainState, Hyper, Any], tuple[TrainState, dict]]
+    snapshot: Callable[[jax.Array, TrainState, Hyper], None]
+    num_iterations: int
+
+
 def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
                setup: Setup | None = None, on_params: ParamsCallback | None = None,
                ) -> Callable[..., tuple[TrainState, dict]]:
@@ -460,7 +475,83 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
     seed under ``vmap``); ``on_params(run, iteration, params, obs_stats, optimizer)`` every
     ``config.checkpoint_every`` iterations (periodic checkpoints, ``optimizer`` an
     ``OptimizerState`` to resume from); ``hyper`` (a ``Hyper``) overrides scalar hyperparameters.
+    ``init`` (an ``Init`` or ``(params, obs_stats)``) starts from a checkpoint, with its
+    optimiser state when it carries one. JAX's persistent compilation cache does not keep a
+    program with callbacks; ``make_chunked`` builds the same run without them.
     """
+    program = make_program(config, callback, setup, on_params)
+
+    def train(key: jax.Array, hyper: Hyper | None = None,
+              init: Init | tuple[Any, RunningStats] | None = None) -> tuple[TrainState, dict]:
+        hyper = hyper if hyper is not None else Hyper.from_config(config)
+        ts, pool = program.start(key, hyper, init)
+
+        def body(t: TrainState, i: jax.Array) -> tuple[TrainState, dict]:
+            t, metrics = program.iteration(t, hyper, pool)
+            program.snapshot(i, t, hyper)
+            return t, metrics
+
+        return jax.lax.scan(body, ts, jnp.arange(program.num_iterations))
+
+    return train
+
+
+class Chunked(NamedTuple):
+    """A training run as calls from the host (``make_chunked``): ``start(key, hyper=None,
+    init=None) -> (TrainState, pool)``, then ``run(ts, hyper, pool, first) -> (ts, metrics)``
+    for ``first`` = 0, ``length``, 2 * ``length`` ... below ``num_iterations``. Each call runs
+    ``length`` iterations (metrics stacked along a leading axis of that size); iterations past
+    the run's end are skipped, their metrics zero (to be dropped)."""
+
+    start: Callable[..., tuple[TrainState, Any]]
+    run: Callable[[TrainState, Hyper, Any, jax.Array], tuple[TrainState, dict]]
+    length: int
+    num_iterations: int
+
+    def firsts(self) -> range:
+        """The first iteration of every call of a whole run."""
+        return range(0, self.num_iterations, self.length)
+
+
+def make_chunked(config: TrainConfig, length: int, setup: Setup | None = None) -> Chunked:
+    """The run ``make_train(config)`` builds, cut into calls of ``length`` iterations.
+
+    Nothing in it calls back to the host: metrics come back from each call, so the host writes
+    them and saves periodic checkpoints between calls, and JAX's persistent compilation cache
+    can keep both programs (``runner.run_training`` with ``iterations_per_call``). ``first`` is
+    a traced argument: one compiled ``run`` serves every call. Same key, same result as
+    ``make_train`` up to float rounding (the two programs fuse differently).
+    """
+    if length <= 0:
+        raise ValueError(f"iterations per call must be positive, got {length}")
+    program = make_program(config, None, setup)
+    n_iter = program.num_iterations
+    length = min(length, n_iter)
+
+    def run(ts: TrainState, hyper: Hyper, pool: Any, first: jax.Array
+            ) -> tuple[TrainState, dict]:
+        def step(t: TrainState) -> tuple[TrainState, dict]:
+            return program.iteration(t, hyper, pool)
+
+        ragged = n_iter % length != 0  # the last call runs past the end: skip those iterations
+        if ragged:
+            shapes = jax.eval_shape(lambda t: step(t)[1], ts)
+            blank = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+        def body(t: TrainState, j: jax.Array) -> tuple[TrainState, dict]:
+            if not ragged:
+                return step(t)
+            return jax.lax.cond(first + j < n_iter, step, lambda x: (x, blank), t)
+
+        return jax.lax.scan(body, ts, jnp.arange(length))
+
+    return Chunked(program.start, run, length, n_iter)
+
+
+def make_program(config: TrainConfig, callback: MetricsCallback | None = None,
+                 setup: Setup | None = None, on_params: ParamsCallback | None = None,
+                 ) -> Program:
+    """The start, iteration and snapshot of a run (``make_train``'s arguments)."""
     setup = setup or make_setup(config)
     cfg, net, benv = setup.config, setup.network, setup.batched
     act_mask = setup.padded.act_mask.astype(jnp.float32)
@@ -563,10 +654,8 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
             jax.debug.callback(_host_callback(callback), hyper.run, ts.iteration, metrics)
         return ts, metrics
 
-    def train(key: jax.Array, hyper: Hyper | None = None,
-              init: Init | tuple[Any, RunningStats] | None = None) -> tuple[TrainState, dict]:
-        """One run from ``key``; ``init`` (an ``Init`` or ``(params, obs_stats)``) starts from a
-        checkpoint, with its optimiser state when it carries one."""
+    def start(key: jax.Array, hyper: Hyper | None = None,
+              init: Init | tuple[Any, RunningStats] | None = None) -> tuple[TrainState, Any]:
         hyper = hyper if hyper is not None else Hyper.from_config(cfg)
         init = None if init is None else Init(*init)
         k_init, k_env, k_train = jax.random.split(key, 3)
@@ -584,15 +673,9 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
                                  kl_coef=init.optimizer.kl_coef)
         elif cfg.normalize_observations:
             ts = ts._replace(obs_stats=absorb(ts.obs_stats, env_state.obs))
+        return ts, pool
 
-        def body(t: TrainState, i: jax.Array) -> tuple[TrainState, dict]:
-            t, metrics = iteration(t, hyper, pool)
-            snapshot(i, t, hyper)
-            return t, metrics
-
-        return jax.lax.scan(body, ts, jnp.arange(n_iter))
-
-    return train
+    return Program(start, iteration, snapshot, n_iter)
 
 
 def _episode_metrics(traj: Transition) -> dict[str, jax.Array]:
