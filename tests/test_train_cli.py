@@ -540,11 +540,12 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
             "--finetune-num-minibatches", "2", "--finetune-update-epochs", "1",
             "--finetune-max-episode-steps", "20", "--finetune-reset-pool", "4",
             "--finetune-profile", "fast", "--finetune-value-warmup", "0", "--seeds", "0,2",
-            "--scratch"]
+            "--scratch", "--compile-cache", "none"]
     assert main(argv) == 0
     err = capsys.readouterr().err  # progress lines on stderr, the table on stdout
     assert "[transfer] zero-shot SnakeFour nervenet seed 2: reward" in err
-    assert "fine-tuning and from scratch SnakeFour: 4 run(s) x 2 iterations" in err
+    assert ("fine-tuning and from scratch SnakeFour: 4 run(s) x 2 iterations of 128 steps, one "
+            "after another in one program (CPU) (in calls of 2 iterations, compiled first)") in err
     assert "fine-tuning and from scratch SnakeFour: done in" in err
     # the settings line: flags marked, the others from the checkpoint's last run
     own = checkpoint.load(ck / "seed0").config

@@ -158,10 +158,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                   f"steps/s {row['steps_per_s']:.0f}",
                   flush=True)
 
-    calls = args.iterations_per_call
-    if calls < 0:
-        raise ValueError(f"--iterations-per-call must be >= 0 (0: the whole run as one "
-                         f"program), got {calls}")
+    calls = _iterations_per_call(args)
     cache = use_compile_cache(args.compile_cache)
 
     def on_compiled(seconds: float) -> None:
@@ -180,6 +177,27 @@ def cmd_train(args: argparse.Namespace) -> int:
           f"all seeds); final return by seed {finals}; best seed {result['best_seed']}")
     print(f"checkpoints: {out}/seed*/checkpoint.npz, best: {out}/best/checkpoint.npz")
     return 0
+
+
+def _iterations_per_call(args: argparse.Namespace) -> int:
+    if args.iterations_per_call < 0:
+        raise ValueError(f"--iterations-per-call must be >= 0 (0: the whole run as one "
+                         f"program), got {args.iterations_per_call}")
+    return args.iterations_per_call
+
+
+def add_calls_flags(p: Any) -> None:
+    """``--iterations-per-call`` and ``--compile-cache`` on parser or argument group ``p``, for
+    the commands that train."""
+    p.add_argument("--iterations-per-call", type=_number, default=10, metavar="N",
+                   help="run training as calls of N iterations that return their metrics (the "
+                   "compile cache can keep them; metrics and periodic checkpoints are written "
+                   "after each call); 0: the whole run as one program that reports every "
+                   "iteration by host callbacks, which no cache keeps (default 10)")
+    p.add_argument("--compile-cache", default=default_compile_cache(), metavar="DIR",
+                   help="JAX's persistent compilation cache: a second run of the same settings "
+                   "loads its programs instead of compiling them ('none': JAX's own setting; "
+                   "default $NERVENET_JAX_COMPILE_CACHE or ~/.cache/nervenet-jax/xla)")
 
 
 def default_compile_cache() -> str:
@@ -344,13 +362,16 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     targets = [t for t in args.to.split(",") if t]
     overrides = {f: getattr(args, f"ft_{f}") for f in transfer.FINETUNE_FIELDS
                  if getattr(args, f"ft_{f}", None) is not None}
+    calls = _iterations_per_call(args)
+    if args.finetune_steps > 0:
+        use_compile_cache(args.compile_cache)
     table = transfer.run(args.source, targets, models=args.models, episodes=args.episodes,
                          finetune_steps=args.finetune_steps, out=args.out, seed=args.seed,
                          profile=args.profile, max_steps=args.max_steps, backend=args.backend,
                          finetune_overrides=overrides, scratch=args.scratch,
                          seeds=_seeds_arg(args.seeds),
                          log=lambda line: print(f"[transfer] {line}", file=sys.stderr,
-                                                flush=True))
+                                                flush=True), iterations_per_call=calls)
     print(json.dumps(table, indent=1))
     return 0
 
@@ -377,15 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "checkpoint as seed<k>/snapshots/step<env steps>/, not only the latest "
                    "(needs --checkpoint-every)")
     t.add_argument("--no-progress", action="store_true", help="print lines, no progress bar")
-    t.add_argument("--iterations-per-call", type=_number, default=10, metavar="N",
-                   help="run training as calls of N iterations that return their metrics (the "
-                   "compile cache can keep them; metrics and periodic checkpoints are written "
-                   "after each call); 0: the whole run as one program that reports every "
-                   "iteration by host callbacks, which no cache keeps (default 10)")
-    t.add_argument("--compile-cache", default=default_compile_cache(), metavar="DIR",
-                   help="JAX's persistent compilation cache: a second run of the same settings "
-                   "loads its programs instead of compiling them ('none': JAX's own setting; "
-                   "default $NERVENET_JAX_COMPILE_CACHE or ~/.cache/nervenet-jax/xla)")
+    add_calls_flags(t)
     add_config_flags(t)
     t.set_defaults(fn=cmd_train)
 
@@ -420,6 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_backend_flag(tr)
     tr.add_argument("--out", help="directory for the table (transfer.json) and fine-tune runs")
     ft = tr.add_argument_group("fine-tuning (default: the checkpoint's own training settings)")
+    add_calls_flags(ft)
     ft.add_argument("--scratch", action="store_true", help="also train from scratch with the "
                     "same settings (the baseline curve)")
     hints = typing.get_type_hints(TrainConfig)

@@ -18,10 +18,9 @@ from nervenet_jax.train import (
     Hyper,
     Init,
     OptimizerState,
-    Setup,
     TrainConfig,
     TrainState,
-    make_chunked,
+    compile_in_calls,
     make_setup,
     make_train,
     over_runs,
@@ -234,8 +233,8 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         args += (stack_inits([resume_start(config, resume[s])[0] for s in seeds]),)
     t0 = time.perf_counter()
     if iterations_per_call:
-        go = _compile_calls(config, setup, iterations_per_call, batching, args, writer,
-                            snapshot)
+        go = compile_in_calls(config, iterations_per_call, args, writer, snapshot, setup,
+                              batching)
     else:
         compiled = jax.jit(over_runs(make_train(config, writer, setup, on_params=snapshot),
                                      batching)).lower(*args).compile()
@@ -283,44 +282,3 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
     return {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best, "seeds": finals,
             "rows": writer.rows}
 
-
-def _compile_calls(config: TrainConfig, setup: Setup, length: int, batching: str, args: tuple,
-                   writer: MetricsWriter, snapshot: Callable[..., None]
-                   ) -> Callable[[], TrainState]:
-    """Compile ``make_chunked``'s start and call over the runs in ``args`` (keys, hyper and
-    maybe starting points); return the loop that runs them, feeding ``writer`` after each call
-    and ``snapshot(run, iteration, params, obs_stats, optimizer)`` when a checkpoint is due."""
-    chunked = make_chunked(config, length, setup)
-    runs, every = len(args[0]), config.checkpoint_every
-
-    def run(ts: TrainState, hyper: Hyper, pool: Any, first: jax.Array):
-        return over_runs(lambda t, h, p: chunked.run(t, h, p, first), batching)(ts, hyper, pool)
-
-    lowered = jax.jit(over_runs(chunked.start, batching)).lower(*args)
-    start = lowered.compile()
-    ts_info, pool_info = lowered.out_info
-    call = jax.jit(run, donate_argnums=0).lower(
-        ts_info, args[1], pool_info, jax.ShapeDtypeStruct((), jnp.int32)).compile()
-
-    def go() -> TrainState:
-        ts, pool = start(*args)
-        for first in chunked.firsts():
-            t0 = time.perf_counter()
-            ts, metrics = call(ts, args[1], pool, jnp.int32(first))
-            metrics = jax.device_get(metrics)
-            n = min(chunked.length, chunked.num_iterations - first)
-            # seconds per iteration of one run (under lax.map the runs go one after another)
-            seconds = (time.perf_counter() - t0) / n / (1 if writer.parallel else runs)
-            for r in range(runs):
-                for j in range(n):
-                    writer(r, first + j + 1, {k: float(v[r, j]) for k, v in metrics.items()},
-                           seconds=seconds)
-            if every and (first + n) // every > first // every:
-                host = jax.device_get((ts.params, ts.obs_stats,
-                                       OptimizerState(ts.opt_state, ts.lr, ts.kl_coef)))
-                for r in range(runs):
-                    params, stats, optimizer = jax.tree_util.tree_map(lambda x, r=r: x[r], host)
-                    snapshot(r, first + n, params, stats, optimizer)
-        return ts
-
-    return go

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 import typing
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
@@ -546,6 +547,56 @@ def make_chunked(config: TrainConfig, length: int, setup: Setup | None = None) -
         return jax.lax.scan(body, ts, jnp.arange(length))
 
     return Chunked(program.start, run, length, n_iter)
+
+
+def compile_in_calls(config: TrainConfig, length: int, args: tuple, callback: MetricsCallback,
+                     on_params: ParamsCallback | None = None, setup: Setup | None = None,
+                     batching: str | None = None) -> Callable[[], TrainState]:
+    """Compile ``make_chunked(config, length)`` over the runs of ``args`` (``(keys, hyper)``
+    or ``(keys, hyper, init)``, a leading axis of runs, batched by ``over_runs``); return the
+    host loop that runs it to the end and gives back the final (batched) ``TrainState``.
+
+    After each call the loop hands every iteration's metrics to ``callback(run, iteration,
+    metrics, seconds=...)`` (``iteration`` counted from 1, ``seconds`` that iteration's share of
+    the call's wall time, per run) and, at the end of a call in which a multiple of
+    ``config.checkpoint_every`` falls, every run's parameters to ``on_params`` (as
+    ``make_train`` does from inside its program). Compiling happens here, not in the loop.
+    """
+    batching = batching or runs_batching()
+    chunked = make_chunked(config, length, setup)
+    runs, every = len(args[0]), config.checkpoint_every
+
+    def run(ts: TrainState, hyper: Hyper, pool: Any, first: jax.Array):
+        return over_runs(lambda t, h, p: chunked.run(t, h, p, first), batching)(ts, hyper, pool)
+
+    lowered = jax.jit(over_runs(chunked.start, batching)).lower(*args)
+    start = lowered.compile()
+    ts_info, pool_info = lowered.out_info
+    call = jax.jit(run, donate_argnums=0).lower(
+        ts_info, args[1], pool_info, jax.ShapeDtypeStruct((), jnp.int32)).compile()
+
+    def loop() -> TrainState:
+        ts, pool = start(*args)
+        for first in chunked.firsts():
+            t0 = time.perf_counter()
+            ts, metrics = call(ts, args[1], pool, jnp.int32(first))
+            metrics = jax.device_get(metrics)
+            n = min(chunked.length, chunked.num_iterations - first)
+            # under lax.map the runs go one after another, each taking its share of the call
+            seconds = (time.perf_counter() - t0) / n / (1 if batching == "vmap" else runs)
+            for r in range(runs):
+                for j in range(n):
+                    callback(r, first + j + 1, {k: float(v[r, j]) for k, v in metrics.items()},
+                             seconds=seconds)
+            if on_params is not None and every and (first + n) // every > first // every:
+                host = jax.device_get((ts.params, ts.obs_stats,
+                                       OptimizerState(ts.opt_state, ts.lr, ts.kl_coef)))
+                for r in range(runs):
+                    params, stats, optimizer = jax.tree_util.tree_map(lambda x, r=r: x[r], host)
+                    on_params(r, first + n, params, stats, optimizer)
+        return ts
+
+    return loop
 
 
 def make_program(config: TrainConfig, callback: MetricsCallback | None = None,

@@ -19,6 +19,7 @@ from nervenet_jax.ppo import init_stats
 from nervenet_jax.train import (
     Hyper,
     TrainConfig,
+    compile_in_calls,
     make_setup,
     make_train,
     over_runs,
@@ -46,7 +47,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
              overrides: dict[str, Any] | None = None, scratch: bool = False,
              labels: Sequence[int] | None = None,
              log: Callable[[str], None] | None = None,
-             batching: str | None = None) -> dict[str, Any]:
+             batching: str | None = None, iterations_per_call: int = 0) -> dict[str, Any]:
     """Continue PPO on ``target`` from the transferred weights; returns the learning curves.
 
     ``ckpts`` is one checkpoint or several (the pre-trained seeds of one run, ``labels`` their
@@ -59,7 +60,9 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     one run over twice the batch instead of two runs one after the other). ``out`` receives
     the fine-tuned checkpoint and its metrics (one ``seed<k>/`` folder each for several
     checkpoints). ``log`` receives progress lines: the start, about every tenth of the
-    iterations, and the end.
+    iterations, and the end. ``iterations_per_call`` N > 0 trains in calls of N iterations
+    that return their metrics (``train.compile_in_calls``; JAX's persistent compilation cache
+    can keep them), 0 as one program reporting by host callbacks (``make_train``).
     """
     ckpts = [ckpts] if isinstance(ckpts, checkpoint.Checkpoint) else list(ckpts)
     labels = list(labels) if labels is not None else list(range(len(ckpts)))
@@ -91,7 +94,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     batching = batching or runs_batching()
     reported: set[int] = set()
 
-    def on_metrics(run: int, it: int, m: dict) -> None:
+    def on_metrics(run: int, it: int, m: dict, seconds: float | None = None) -> None:
         """``it`` counts from 1: the iterations done."""
         rows[run].append(dict(m, iteration=it))
         if it % every:
@@ -114,11 +117,12 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
             line += f" (from scratch {_mean_return(fresh, it):.1f})"
         say(f"{line}, {time.perf_counter() - t0:.0f} s")
 
-    train = jax.jit(over_runs(make_train(cfg, on_metrics, setup), batching))
     together = "vmapped" if batching == "vmap" else "one after another in one program (CPU)"
+    compiled = (f"in calls of {min(iterations_per_call, cfg.num_iterations)} iterations, "
+                "compiled first" if iterations_per_call else "the first iteration includes the "
+                "compile")
     say(f"{what} {target}: {runs} run(s) x {cfg.num_iterations} iterations of "
-        f"{cfg.steps_per_iteration} steps, {together} (the first iteration includes the "
-        f"compile)")
+        f"{cfg.steps_per_iteration} steps, {together} ({compiled})")
     say(f"{what} {target}: {settings_line(cfg, overrides or {})}")
     base = jax.random.PRNGKey(seed)
     keys = jnp.stack([base if n == 1 else jax.random.fold_in(base, k) for k in range(n)])
@@ -127,7 +131,12 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
         inits += [(setup.network.init(jax.random.fold_in(keys[k], 1)),
                    init_stats(setup.padded.observation_size)) for k in range(n)]
         keys = jnp.concatenate([keys, keys])
-    state, _ = train(keys, Hyper.per_run(cfg, runs), stack_inits(inits))
+    args = (keys, Hyper.per_run(cfg, runs), stack_inits(inits))
+    if iterations_per_call:
+        state = compile_in_calls(cfg, iterations_per_call, args, on_metrics, None, setup,
+                                 batching)()
+    else:
+        state, _ = jax.jit(over_runs(make_train(cfg, on_metrics, setup), batching))(*args)
     jax.block_until_ready(state.params)
     result = _curves(rows, labels, "")
     if scratch:
@@ -278,13 +287,15 @@ def run(source: str, targets: Sequence[str], models: str | None = None, episodes
         profile: str = "faithful", max_steps: int = 1000, backend: str = "auto",
         finetune_overrides: dict[str, Any] | None = None,
         scratch: bool = False, seeds: str | Sequence[int] | None = None,
-        log: Callable[[str], None] | None = None) -> dict[str, Any]:
+        log: Callable[[str], None] | None = None, iterations_per_call: int = 0
+        ) -> dict[str, Any]:
     """Zero-shot rows (and fine-tuning curves) from checkpoint ``source`` to each target.
 
     ``seeds`` (``'all'`` or a list) takes those pre-trained seeds of the run directory
     ``source`` instead of its best checkpoint: zero-shot numbers are then means over them (each
     seed's under ``per_seed``), and they are fine-tuned together, vmapped. ``log`` receives a
-    progress line per evaluation and during each fine-tuning run.
+    progress line per evaluation and during each fine-tuning run; ``iterations_per_call`` is
+    ``finetune``'s.
     """
     say = log or (lambda _: None)
     ckpts, labels = load_sources(source, seeds)
@@ -311,7 +322,8 @@ def run(source: str, targets: Sequence[str], models: str | None = None, episodes
             if finetune_steps > 0:
                 sub = Path(out) / f"finetune-{target}-{scheme or model}" if out else None
                 row["finetune"] = finetune(ckpts, target, scheme, finetune_steps, seed, sub,
-                                           finetune_overrides, scratch, labels, log)
+                                           finetune_overrides, scratch, labels, log,
+                                           iterations_per_call=iterations_per_call)
             table["rows"].append(row)
         rand = evaluate.evaluate(evaluate.random_policy(target, profile, max_steps), episodes,
                                  seed=seed, backend=backend)
