@@ -281,4 +281,3 @@ def run_training(config: TrainConfig, seeds: Sequence[int] = (0,), out: str | Pa
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return {"compile_s": compile_s, "wall_s": wall_s, "best_seed": best, "seeds": finals,
             "rows": writer.rows}
-
