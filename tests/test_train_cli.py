@@ -303,10 +303,14 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
             "--total-steps", "256", "--num-envs", "8", "--unroll-length", "16",
             "--num-minibatches", "2", "--update-epochs", "1", "--prop-steps", "2",
             "--profile", "fast", "--max-episode-steps", "20", "--reset-pool", "4",
-            "--compile-cache", str(cache), "--no-progress"]
+            "--checkpoint-every", "1", "--keep-snapshots", "--compile-cache", str(cache),
+            "--no-progress"]
     assert main(args + ["--out", str(run)]) == 0
     out = capsys.readouterr().out
     assert "compiled the training program (a start and a call of 2 iterations)" in out
+    # one call of both iterations: the checkpoint due after iteration 1 is saved after the call
+    for s in (0, 1):
+        assert [p.name for p in (run / f"seed{s}" / "snapshots").iterdir()] == ["step0000000256"]
     # no host callbacks: the cache keeps both programs, and the same run again loads them
     programs = sorted(p.name.split("-")[0] for p in cache.iterdir())
     assert "jit_run" in programs and len(programs) >= 2, programs
@@ -339,12 +343,15 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
     shutil.rmtree(run / "best")
     assert finalize(run) == best and checkpoint.load(run / "best").meta["seed"] == best
     # resume: both seeds continue from their checkpoints; with a vanishing learning rate the
-    # parameters stay where they were, and the step count goes on from 256
+    # parameters stay where they were, and the step count goes on from 256. As one program
+    # that reports by host callbacks (--iterations-per-call 0).
     more = tmp_path / "more"
     assert main(["train", "--resume", str(run), "--total-steps", "128", "--learning-rate",
                  "1e-12", "--checkpoint-every", "1", "--keep-snapshots", "--out", str(more),
-                 "--compile-cache", str(cache), "--no-progress"]) == 0
+                 "--iterations-per-call", "0", "--compile-cache", str(cache),
+                 "--no-progress"]) == 0
     out = capsys.readouterr().out
+    assert "compiled the training program (the whole run as one program)" in out
     assert "resuming" in out and "settings changed from the checkpoint's: learning_rate" in out
     assert "-> 1e-12" in out and "value function" not in out
     # Adam's moments carry over; the changed learning rate restarts at its new value
