@@ -4,12 +4,15 @@ Under RK4, ``mjx.step`` evaluates MJX's forward dynamics (collisions, the constr
 with its 100 iterations) once before the integrator and three times inside it, in a stage loop
 MJX unrolls: XLA compiles the forward dynamics four times. ``rk4_step`` evaluates all four
 stages in one ``lax.scan`` that is not unrolled, so they compile once. The arithmetic is MJX's
-own (the same tableau, the same Runge-Kutta-Munthe-Kaas correction of free and ball joints,
-the same final advance and warm start); ``tests/test_envs.py`` checks the two agree step by step.
+own (the same tableau, the same final advance and warm start); ``tests/test_envs.py`` checks
+the two agree step by step.
 
-It calls MJX internals (``mujoco.mjx._src.forward``) of the pinned MJX version; the parity test
-is what notices if they change. Sensors are not evaluated (MJX evaluates them in the first of
-the four evaluations only), so models with sensors are refused: use ``rk4_loop="mjx"`` there.
+It calls MJX internals (``mujoco.mjx._src.forward``), and follows the installed MJX where its
+RK4 changed: MJX 4.2 corrects the stage velocities of free and ball joints
+(Runge-Kutta-Munthe-Kaas), skips sensors inside the stages, and keeps the combined acceleration
+and the first stage's actuator lengths in the stepped data; MJX 3.17 does none of these. The
+parity test is what notices if they change again. Sensors are not evaluated, so models with
+sensors are refused: use ``rk4_loop="mjx"`` there.
 """
 
 from __future__ import annotations
@@ -29,6 +32,16 @@ DEFAULT_RK4_LOOP = "rolled"  # the one place the default is written
 # (stage 0 is the state itself) and is weighted by _STAGE_B[i] in the step.
 _STAGE_A = np.array([0.0, 0.5, 0.5, 1.0])
 _STAGE_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+# MJX 4.2's RK4 (``_rk_correct_vel`` and ``_forward(skip_sensor=...)`` came with it); without
+# them, MJX 3.17's.
+_RKMK = hasattr(mjx_forward, "_rk_correct_vel") and hasattr(mjx_forward, "_forward")
+
+
+def _stage_forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """MJX's forward dynamics of one RK4 stage (the model has no sensors to skip)."""
+    if _RKMK:
+        return mjx_forward._forward(m, d, skip_sensor=True)
+    return mjx_forward.forward(m, d)
 
 
 def rolled_rk4_problem(model: mujoco.MjModel) -> str | None:
@@ -48,7 +61,7 @@ def rk4_step(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """
     dt = m.opt.timestep
     d0 = d
-    has_rotation = any(t in (JointType.FREE, JointType.BALL) for t in m.jnt_type)
+    has_rotation = _RKMK and any(t in (JointType.FREE, JointType.BALL) for t in m.jnt_type)
 
     def integrate(*args):
         return mjx_forward._integrate_pos(*args, dt=dt)
@@ -63,7 +76,7 @@ def rk4_step(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         qpos = mjx_scan.flat(m, integrate, "jqv", "q", m.jnt_type, d0.qpos, dqvel)
         d = d.replace(qpos=jnp.where(first, d0.qpos, qpos), qvel=d0.qvel + dqacc * dt,
                       act=d0.act + dact_dot * dt, time=t)
-        d = mjx_forward._forward(m, d, skip_sensor=True)
+        d = _stage_forward(m, d)
         kqvel = d.qvel
         if has_rotation:  # the stage's angular velocities as rotation-vector rates
             corrected = mjx_scan.flat(m, correct, "jvv", "v", m.jnt_type, kqvel, dqvel)
@@ -79,7 +92,8 @@ def rk4_step(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     (sums, _, first_length, d1), _ = jax.lax.scan(
         stage, (zeros, zeros, d.actuator_length, d), stages, unroll=1)
     qvel, qacc, act_dot = sums
-    d = d1.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time,
-                   actuator_length=first_length)
-    return mjx_forward._advance(m, d, act_dot, qacc, qvel).replace(
-        qacc=qacc, qacc_warmstart=d1.qacc)
+    d = d1.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time)
+    if not _RKMK:  # MJX 3.17: the last stage's accelerations and lengths stay in the data
+        return mjx_forward._advance(m, d, act_dot, qacc, qvel)
+    return mjx_forward._advance(m, d.replace(actuator_length=first_length), act_dot, qacc,
+                                qvel).replace(qacc=qacc, qacc_warmstart=d1.qacc)
