@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import types
 
+import jax.numpy as jnp
 import pytest
 
 from nervenet_jax import bench
@@ -43,11 +45,36 @@ def test_multi_seed_record_has_its_wall_ratio(records):
     assert table.count("\n") == 3 and "SnakeThree" in table
 
 
+def test_training_in_calls_is_timed_as_the_cli_runs_it(tmp_path, monkeypatch):
+    """``--iterations-per-call``: the CLI's host loop (``train.compile_in_calls``, run for real
+    in tests/test_train_cli.py) compiled once and run twice, warm then timed; its own file."""
+    compiled, loops = [], []
+
+    def compile_in_calls(config, length, args, callback, setup=None, batching=None):
+        compiled.append((config.num_iterations, length, len(args[0]), setup.config.env))
+        callback(0, 1, {"loss": 0.0}, seconds=0.1)  # the loop's metrics are dropped
+        return lambda: loops.append(length) or types.SimpleNamespace(params=jnp.zeros(2))
+
+    monkeypatch.setattr(bench, "compile_in_calls", compile_in_calls)
+    plan = bench.BenchPlan(envs=("SnakeThree",), models=("mlp",), num_envs=(2,), seeds=(2,),
+                           unroll_length=4, iterations=3, raw_steps=0, iterations_per_call=5)
+    (rec,) = bench.run(plan, tmp_path)
+    assert compiled == [(3, 5, 2, "SnakeThree")] and loops == [5, 5]
+    assert rec["iterations_per_call"] == 3  # no more than the run has
+    assert rec["train_env_steps_per_s"] > 0 and rec["mujoco_mjx"]
+    (path,) = tmp_path.glob("*.json")
+    assert path.name.endswith("_SnakeThree_mlp_calls3_fast_n2_s2.json")
+    from nervenet_jax import cli
+
+    args = cli.build_parser().parse_args(["bench", "--iterations-per-call", "5"])
+    assert bench.BenchPlan.from_args(args).iterations_per_call == 5
+
+
 def test_raw_steps_zero_times_training_alone(tmp_path, monkeypatch):
     """The grid's bookkeeping without raw stepping; ``training`` itself runs in ``records``."""
     calls = []
 
-    def training(cfg, seeds):
+    def training(cfg, seeds, iterations_per_call=0):
         calls.append((cfg.env, cfg.model, cfg.num_envs, cfg.reset_pool, seeds))
         return {"train_env_steps_per_s": 100.0, "compile_s": 2.0, "train_wall_s": 0.5}
 
@@ -72,7 +99,7 @@ def test_raw_steps_zero_times_training_alone(tmp_path, monkeypatch):
 def test_prop_loops_are_a_grid_axis_for_the_gnns_only(tmp_path, monkeypatch):
     calls = []
 
-    def training(cfg, seeds):
+    def training(cfg, seeds, iterations_per_call=0):
         calls.append((cfg.model, cfg.prop_loop))
         return {"train_env_steps_per_s": 100.0, "compile_s": 2.0, "train_wall_s": 0.5}
 
@@ -95,7 +122,7 @@ def test_rk4_loops_are_a_grid_axis_for_rk4_profiles_only(tmp_path, monkeypatch):
         return {"raw_env_steps_per_s": 50.0, "raw_compile_s": 1.0, "batch_mode": "vmap",
                 "reset_pool": pool}
 
-    def training(cfg, seeds):
+    def training(cfg, seeds, iterations_per_call=0):
         trains.append((cfg.profile, cfg.rk4_loop))
         return {"train_env_steps_per_s": 40.0, "compile_s": 2.0, "train_wall_s": 0.5}
 

@@ -5,7 +5,8 @@
 # off (with them on, a trace shows only command_buffer_N, not the kernels inside).
 #   carry [".whls"] with checkpoints/ parked; BENCH_S caps the bench; MP picks the message passing;
 #   LOOPS the loops timed; RK4 the RK4 loops under faithful (rolled, mjx; session 45);
-#   PROFILE_IF_BEFORE=0 skips the trace; PROFILE_VARIANTS replaces the
+#   CALLS=N times training in calls of N iterations, as `train` runs it (default 0: make_train's
+#   one program); PROFILE_IF_BEFORE=0 skips the trace; PROFILE_VARIANTS replaces the
 #   traced variants (profile_update.py's --variants). STAGE=faithful times the `faithful` profile
 #   instead (no trace); STAGE=seeds 1 against 8 vmapped seeds at 512 envs each.
 #   Session 38's bench_senders.sh call is `MP=senders,dense LOOPS=scan PROFILE_VARIANTS=
@@ -15,7 +16,8 @@ source experiments/device/setup.sh
 mkdir -p "$OUT/bench" "$OUT/profile"
 common=(--envs CentipedeSix --models nervenet --prop-steps 2
         --message-passing "${MP:-senders}" --matmul-precision bf16x3 --layout node
-        --prop-loop "${LOOPS:-scan,unroll}" --rk4-loop "${RK4:-rolled}" --out "$OUT/bench")
+        --prop-loop "${LOOPS:-scan,unroll}" --rk4-loop "${RK4:-rolled}" --out "$OUT/bench"
+        --iterations-per-call "${CALLS:-0}")
 case "${STAGE:-fast}" in
   fast) args=(--profiles fast --num-envs 4096 --reset-pool 4096 --seeds 1) ;;
   faithful) args=(--profiles faithful --num-envs 4096 --reset-pool 4096 --seeds 1); PROFILE_IF_BEFORE=0 ;;

@@ -7,3 +7,4 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
     --target /tmp/site .whls/*.whl && export PYTHONPATH=/tmp/site:$PWD/src || exit
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total --format=csv
+python3 -c "import importlib.metadata as m; print('mujoco', m.version('mujoco'), 'mujoco-mjx', m.version('mujoco-mjx'))"

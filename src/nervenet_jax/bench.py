@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.metadata
 import json
 import os
 import platform
@@ -23,7 +24,15 @@ import jax
 import jax.numpy as jnp
 
 from nervenet_jax import envs
-from nervenet_jax.train import Hyper, TrainConfig, make_setup, make_train, over_runs, runs_batching
+from nervenet_jax.train import (
+    Hyper,
+    TrainConfig,
+    compile_in_calls,
+    make_setup,
+    make_train,
+    over_runs,
+    runs_batching,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +56,7 @@ class BenchPlan:
     prop_loop: tuple[str, ...] = (TrainConfig.prop_loop,)
     reset_pool: int = 0
     rk4_loop: tuple[str, ...] = (TrainConfig.rk4_loop,)
+    iterations_per_call: int = 0
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> BenchPlan:
@@ -62,7 +72,8 @@ class BenchPlan:
                    matmul_precision=split(args.matmul_precision),
                    typed_matmul=args.typed_matmul, layout=args.layout,
                    weight_grad=split(args.weight_grad), prop_loop=split(args.prop_loop),
-                   reset_pool=args.reset_pool, rk4_loop=split(args.rk4_loop))
+                   reset_pool=args.reset_pool, rk4_loop=split(args.rk4_loop),
+                   iterations_per_call=args.iterations_per_call)
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -106,6 +117,10 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
                    help="comma-separated ways to step RK4 (the faithful profile): rolled (one "
                    "compiled force evaluation), mjx (mjx.step) (TrainConfig.rk4_loop); each is "
                    "timed as raw stepping and training")
+    p.add_argument("--iterations-per-call", type=int, default=0, metavar="N",
+                   help="time training as `train` runs it by default: calls of N iterations, "
+                   "metrics read back after each (0: make_train's one program, no host "
+                   "callbacks); compile_s then counts both programs of the calls")
     p.add_argument("--out", default="benchmarks/results", help="folder for the JSON records")
     p.add_argument("--render", metavar="RECORDS", default=None,
                    help="run nothing: render the records of this folder into --doc (a table "
@@ -356,22 +371,35 @@ def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
             "batch_mode": mode, "reset_pool": reset_pool}
 
 
-def training(config: TrainConfig, seeds: int) -> dict[str, float]:
-    """End-to-end training steps/s (rollout + PPO update) and compile time, ``seeds`` at once."""
+def training(config: TrainConfig, seeds: int, iterations_per_call: int = 0
+             ) -> dict[str, float]:
+    """End-to-end training steps/s (rollout + PPO update) and compile time, ``seeds`` at once.
+
+    ``iterations_per_call`` > 0 times the host loop of ``train.compile_in_calls`` (the CLI's
+    default), metrics read back after every call; 0 times ``make_train``'s one program.
+    """
     setup = make_setup(config)
-    train = make_train(config, None, setup)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(seeds)])
     hyper = Hyper.per_run(config, seeds)
-    t0 = time.perf_counter()
     batching = runs_batching()
-    fn = jax.jit(over_runs(train, batching)).lower(keys, hyper).compile()
-    compile_s = time.perf_counter() - t0
-    jax.block_until_ready(fn(keys, hyper))  # warm
     t0 = time.perf_counter()
-    jax.block_until_ready(fn(keys, hyper))
+    if iterations_per_call > 0:
+        loop = compile_in_calls(config, iterations_per_call, (keys, hyper),
+                                lambda *a, **k: None, setup=setup, batching=batching)
+        go = lambda: loop().params  # noqa: E731
+    else:
+        fn = jax.jit(over_runs(make_train(config, None, setup), batching)).lower(
+            keys, hyper).compile()
+        go = lambda: fn(keys, hyper)  # noqa: E731
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(go())  # warm
+    t0 = time.perf_counter()
+    jax.block_until_ready(go())
     wall = time.perf_counter() - t0
     steps = config.num_iterations * config.steps_per_iteration * seeds
     rec = {"train_env_steps_per_s": steps / wall, "compile_s": compile_s, "train_wall_s": wall}
+    if iterations_per_call > 0:
+        rec["iterations_per_call"] = min(iterations_per_call, config.num_iterations)
     if seeds > 1 and batching != "vmap":
         rec["runs_batching"] = batching  # seeds one after another (CPU)
     return rec
@@ -415,7 +443,7 @@ def run(plan: BenchPlan, out_dir: str | Path | None = "benchmarks/results") -> l
                                           layout=plan.layout, weight_grad=wg,
                                           prop_loop=loop, reset_pool=plan.reset_pool,
                                           rk4_loop=rk4 or TrainConfig.rk4_loop)
-                        tr = training(cfg, s)
+                        tr = training(cfg, s, plan.iterations_per_call)
                         if s == 1:
                             one_seed_wall[(model, mp, prec, wg, loop)] = tr["train_wall_s"]
                         if s > 1 and (model, mp, prec, wg, loop) in one_seed_wall:
@@ -446,7 +474,8 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
             raw: dict, tr: dict, cfg: TrainConfig | None = None) -> dict[str, Any]:
     rec = {"device": device, "env": env, "model": model, "profile": profile, "num_envs": n,
            "seeds": seeds, **raw, **tr, "peak_memory_bytes": peak_memory(),
-           "jax": jax.__version__, "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+           "jax": jax.__version__, "mujoco_mjx": _version("mujoco-mjx"),
+           "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
     if cfg is not None:
         rec["unroll_length"] = cfg.unroll_length
         rec["update_epochs"] = cfg.update_epochs
@@ -461,6 +490,14 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
         if cfg.weight_grad != "dot":
             rec["weight_grad"] = cfg.weight_grad
     return rec
+
+
+def _version(package: str) -> str | None:
+    """The installed version of ``package`` (None if it is not installed as a distribution)."""
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def variant(record: dict) -> str:
@@ -484,6 +521,8 @@ def variant(record: dict) -> str:
         parts.append(f"pool{record['reset_pool']}")
     if record.get("rk4_loop") == "rolled":  # records without it (before session 45): mjx.step
         parts.append("rolled")
+    if record.get("iterations_per_call"):  # the CLI's calls, not make_train's one program
+        parts.append(f"calls{record['iterations_per_call']}")
     if record.get("batch_mode") == "map":  # envs one at a time (deep bodies on CPU)
         parts.append("map")
     return "_".join(parts)
