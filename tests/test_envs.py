@@ -87,21 +87,46 @@ def test_rk4_loop_choice():
     assert "RK4" in rolled_rk4_problem(sensed)
 
 
+# A free body with an actuated, limited leg whose tip starts in the floor: what the rolled RK4
+# loop must get right (the rotation correction of a free joint, contacts and a joint limit from
+# the first step, actuator lengths) in a model that compiles in seconds, unlike a centipede.
+LEGGED_BALL = """
+<mujoco>
+  <option integrator="RK4" timestep="0.01"/>
+  <worldbody>
+    <geom type="plane" size="5 5 0.1"/>
+    <body pos="0 0 0.22">
+      <freejoint/>
+      <geom type="sphere" size="0.1"/>
+      <body pos="0.12 0 0">
+        <joint name="hip" type="hinge" axis="0 1 0" range="-10 60" limited="true"/>
+        <geom type="capsule" fromto="0 0 0 0.2 0 -0.2" size="0.04"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><position joint="hip" kp="30"/></actuator>
+</mujoco>
+"""
+
+
 def test_rolled_rk4_matches_mjx_step(quick_jit):
-    """The rolled stage loop is MJX's RK4 step: same state after each physics step (a free
-    root joint, so the rotation correction runs; contacts from the first steps)."""
+    """The rolled stage loop is the installed MJX's RK4 step: the same state after each physics
+    step, from a start with contacts and a spinning free joint."""
     from mujoco import mjx
 
-    from nervenet_jax.envs.integrate import rk4_step
+    from nervenet_jax.envs.integrate import rk4_step, rolled_rk4_problem
 
-    env = envs.make("CentipedeFour")
-    m = env.mjx_model
-    d = env.reset(jax.random.PRNGKey(1)).data
-    d = d.replace(ctrl=jnp.asarray(np.random.default_rng(0).uniform(-1, 1, env.action_size),
-                                   jnp.float32))
+    mj = mujoco.MjModel.from_xml_string(LEGGED_BALL)
+    assert rolled_rk4_problem(mj) is None
+    mjd = mujoco.MjData(mj)
+    mjd.qvel[3:6] = (2.0, -3.0, 1.0)  # angular velocity of the free joint
+    mujoco.mj_forward(mj, mjd)
+    assert mjd.ncon > 0  # the leg's tip starts in the floor
+    m = mjx.put_model(mj)
+    d = mjx.put_data(mj, mjd).replace(ctrl=jnp.asarray([0.5], jnp.float32))
     ours, theirs = quick_jit(rk4_step), quick_jit(mjx.step)
     a = b = d
-    for k in range(3):
+    for k in range(5):
         a, b = ours(m, a), theirs(m, b)
         if k == 0:  # one step from the same state: equal to float32 rounding
             np.testing.assert_allclose(np.asarray(a.qpos), np.asarray(b.qpos), atol=1e-6)
@@ -110,7 +135,7 @@ def test_rolled_rk4_matches_mjx_step(quick_jit):
             scale = max(1.0, float(np.abs(y).max(initial=0.0)))
             np.testing.assert_allclose(x, y, atol=1e-4 * scale, err_msg=f"{field}, step {k}")
         assert float(a.time) == float(b.time)
-    assert float(jnp.abs(b.qpos - d.qpos).max()) > 1e-4  # the body moved
+    assert float(jnp.abs(b.qpos - d.qpos).max()) > 1e-3  # the body moved
 
 
 def test_reset_state(centipede):
