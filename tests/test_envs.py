@@ -87,9 +87,9 @@ def test_rk4_loop_choice():
     assert "RK4" in rolled_rk4_problem(sensed)
 
 
-# A free body with an actuated, limited leg whose tip starts in the floor: what the rolled RK4
-# loop must get right (the rotation correction of a free joint, contacts and a joint limit from
-# the first step, actuator lengths) in a model that compiles in seconds, unlike a centipede.
+# A free body with an actuated leg whose tip starts in the floor: what the rolled RK4 loop must
+# get right (the rotation correction of a spinning free joint, contacts from the first step,
+# actuator lengths) in a model that compiles in seconds, unlike a centipede.
 LEGGED_BALL = """
 <mujoco>
   <option integrator="RK4" timestep="0.01"/>
