@@ -110,6 +110,13 @@ PLANS = {
                           directed_kinds=("lefthip", "righthip", "ankle"),
                           **dict(SMALL, reset_pool=256, message_passing="dense",
                                  matmul_precision="bf16x3", edge_direction="directed"))],
+    # session 49: the directed NerveNet Snakes on a GPU from scratch, 8 vmapped seeds each (to
+    # pick 3 on the own body). 2,048 steps per update and gamma 0.99 as the CPU recipe, but
+    # 128 envs x 16 instead of 32 x 64, so the card steps 4 times the envs per step
+    "snake-directed": [job(e, "nervenet", 40e6, seeds=tuple(range(8)), tag="-128x16-directed",
+                           snapshots=True, num_envs=128, unroll_length=16, num_minibatches=4,
+                           checkpoint_every=200, edge_direction="directed")
+                       for e in ("SnakeThree", "SnakeFour")],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
@@ -259,7 +266,7 @@ def pack_job(run: Path, out: Path, limit: int = MAX_ARCHIVE_BYTES,
             for k, group in enumerate(groups)}
 
 
-def pack(out: Path, clean: bool = False) -> None:
+def pack(out: Path, clean: bool = False, per_archive: int = SEEDS_PER_ARCHIVE) -> None:
     """Each ``runs/<job>`` into its archive(s) (``pack_job``); the records into ``records.json``."""
     runs = out / "runs"
     if runs.exists() and any(not (r / "best").exists() for r in runs.iterdir()):
@@ -270,7 +277,7 @@ def pack(out: Path, clean: bool = False) -> None:
                 print(f"{run.name}: stopped early, best periodic checkpoint: seed "
                       f"{finalize(run)}", flush=True)
     for run in sorted(runs.iterdir()) if runs.exists() else []:
-        for name, left_out in pack_job(run, out).items():
+        for name, left_out in pack_job(run, out, per_archive=per_archive).items():
             if left_out:
                 print(f"{name}: {left_out} snapshots left out of the archive (size limit)",
                       flush=True)
@@ -292,6 +299,9 @@ def main() -> None:
     p.add_argument("--mem-fraction", type=float, default=0.45)
     p.add_argument("--resume", help="folder holding runs/<job>/seed*/ of an earlier (stopped) "
                    "call: those jobs continue from their checkpoints up to the plan's steps")
+    p.add_argument("--seeds-per-archive", type=int, default=SEEDS_PER_ARCHIVE,
+                   help="seeds per returned archive (more for small checkpoints: the device "
+                   "returns at most 8 files)")
     p.add_argument("--job", help=argparse.SUPPRESS)
     args = p.parse_args()
     out = Path(args.out)
@@ -321,7 +331,7 @@ def main() -> None:
         time.sleep(2)
     for spec in pending:
         print(f"not started (deadline): {spec['name']}", flush=True)
-    pack(out, clean=True)
+    pack(out, clean=True, per_archive=args.seeds_per_archive)
     print(f"done in {time.perf_counter() - start:.1f} s", flush=True)
 
 

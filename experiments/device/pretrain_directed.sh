@@ -2,12 +2,16 @@
 # Device call (issue 5): directed NerveNet, 5M steps x 3 seeds. PLAN six-directed (default):
 # CentipedeSix alone on the card; six-directed-kind: the same with per-kind normaliser statistics;
 # centipede-directed: CentipedeSix and CentipedeFour side by side; six-legs-kind: directed in the
-# legs only, 8 vmapped seeds to 3.0M (session 44).
+# legs only, 8 vmapped seeds to 3.0M (session 44); snake-directed: SnakeThree and SnakeFour side
+# by side, 8 vmapped seeds each, 4 seeds per archive (session 49).
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
 plan=${PLAN:-six-directed}
-if [ "$plan" != centipede-directed ]; then share=(--parallel 1 --mem-fraction 0.9)
-else share=(--parallel 2 --mem-fraction 0.45); fi
+case "$plan" in
+    centipede-directed) share=(--parallel 2 --mem-fraction 0.45) ;;
+    snake-directed) share=(--parallel 2 --mem-fraction 0.45 --seeds-per-archive 4) ;;
+    *) share=(--parallel 1 --mem-fraction 0.9) ;;
+esac
 python3 experiments/pretrain.py --plan "$plan" --out "$OUT" --deadline-s "${DEADLINE:-520}" \
-    "${share[@]}" 2>&1 | grep -v "Failed to import warp" | tee "$OUT/pretrain.log"
+    "${share[@]}" ${RESUME:+--resume "$RESUME"} 2>&1 | grep -v "Failed to import warp" | tee "$OUT/pretrain.log"
