@@ -37,11 +37,16 @@ SNAKE_CPU = dict(COMMON, num_envs=32, unroll_length=64, num_minibatches=4, check
 
 
 def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "",
-        snapshots: bool = False, **kw) -> dict:
+        snapshots: bool = False, resume_tag: str | None = None, **kw) -> dict:
+    """A plan's job; ``resume_tag`` names the job whose runs ``--resume`` continues (default:
+    this one), so a job can go on from another's checkpoints under new settings."""
     cfg = dict(COMMON, env=env, model=model, total_steps=int(steps))
     cfg.update(kw)
-    return {"name": f"{model}-{env}{tag}", "config": cfg, "seeds": list(seeds),
+    spec = {"name": f"{model}-{env}{tag}", "config": cfg, "seeds": list(seeds),
             "snapshots": snapshots}
+    if resume_tag is not None:
+        spec["resume_name"] = f"{model}-{env}{resume_tag}"
+    return spec
 
 
 # session 18: directed edge types (separate message functions down and up the tree), which
@@ -117,6 +122,14 @@ PLANS = {
                            snapshots=True, num_envs=128, unroll_length=16, num_minibatches=4,
                            checkpoint_every=200, edge_direction="directed")
                        for e in ("SnakeThree", "SnakeFour")],
+    # ... which learns 4-5 times slower per sample than 32 x 64 (training return 265-295 at 6.9M
+    # against 325 at 6M): those runs continued with the CPU recipe's unroll of 64 (8,192 steps
+    # per update, as session 22's 128-env resumes)
+    "snake-directed-64": [job(e, "nervenet", 40e6, seeds=tuple(range(8)),
+                              tag="-128x64-directed-resumed", resume_tag="-128x16-directed",
+                              snapshots=True, num_envs=128, unroll_length=64,
+                              num_minibatches=4, checkpoint_every=50, edge_direction="directed")
+                          for e in ("SnakeThree", "SnakeFour")],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
@@ -135,7 +148,7 @@ def with_resume(spec: dict, folder: str | None) -> dict | None:
     """The job continued from ``folder/runs/<name>`` when that exists (None: already done)."""
     from nervenet_jax.checkpoint import FILENAME, read_meta  # jax imported, no GPU touched
 
-    run = Path(folder or "") / "runs" / spec["name"]
+    run = Path(folder or "") / "runs" / spec.get("resume_name", spec["name"])
     files = [run / f"seed{seed}" / FILENAME for seed in spec["seeds"]]
     if not folder or not all(f.is_file() for f in files):
         return spec  # nothing to continue (or a seed never checkpointed): run it from the start

@@ -3,14 +3,15 @@
 # CentipedeSix alone on the card; six-directed-kind: the same with per-kind normaliser statistics;
 # centipede-directed: CentipedeSix and CentipedeFour side by side; six-legs-kind: directed in the
 # legs only, 8 vmapped seeds to 3.0M (session 44); snake-directed: SnakeThree and SnakeFour side
-# by side, 8 vmapped seeds each, 4 seeds per archive (session 49).
+# by side, 8 vmapped seeds each, 4 seeds per archive (session 49); snake-directed-64:
+# those runs continued at 128 x 64 (RESUME=folder of their runs/).
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
 plan=${PLAN:-six-directed}
 case "$plan" in
     centipede-directed) share=(--parallel 2 --mem-fraction 0.45) ;;
-    snake-directed) share=(--parallel 2 --mem-fraction 0.45 --seeds-per-archive 4) ;;
+    snake-directed*) share=(--parallel 2 --mem-fraction 0.45 --seeds-per-archive 4) ;;
     *) share=(--parallel 1 --mem-fraction 0.9) ;;
 esac
 python3 experiments/pretrain.py --plan "$plan" --out "$OUT" --deadline-s "${DEADLINE:-520}" \
