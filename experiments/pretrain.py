@@ -130,6 +130,12 @@ PLANS = {
                               snapshots=True, num_envs=128, unroll_length=64,
                               num_minibatches=4, checkpoint_every=50, edge_direction="directed")
                           for e in ("SnakeThree", "SnakeFour")],
+    # the CPU recipe itself (32 envs x 64, the shipped directed Snakes' first 6.0M steps) with 8
+    # vmapped seeds: each call trains about 2.5M steps per seed; --resume goes on to 6.0M
+    "snake-directed-32x64": [job("SnakeThree", "nervenet", 6e6, seeds=tuple(range(8)),
+                                 tag="-32x64-directed", snapshots=True, num_envs=32,
+                                 unroll_length=64, num_minibatches=4, checkpoint_every=100,
+                                 edge_direction="directed")],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
