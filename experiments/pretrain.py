@@ -181,22 +181,49 @@ def run_job(spec: dict, out: Path) -> None:
     cfg = TrainConfig.from_dict(spec["config"])
     run_dir = out / "runs" / spec["name"]
     resume = load_resume(spec["resume"], spec["seeds"]) if spec.get("resume") else None
-    res = run_training(cfg, spec["seeds"], run_dir, resume=resume,
-                       keep_snapshots=spec.get("snapshots", False),
-                       on_compiled=lambda s: print(f"{spec['name']} compiled in {s:.1f} s",
-                                                   flush=True))
-    steps = cfg.num_iterations * cfg.steps_per_iteration * len(spec["seeds"])
     rec = {"run": spec["name"], "device": bench.device_name(), "env": cfg.env,
            "model": cfg.model, "profile": cfg.profile, "num_envs": cfg.num_envs,
-           "seeds": len(spec["seeds"]), "env_steps": steps, "compile_s": res["compile_s"],
-           "wall_s": res["wall_s"], "train_env_steps_per_s": steps / res["wall_s"],
-           "peak_memory_bytes": bench.peak_memory(), "best_seed": res["best_seed"],
-           "final_return": {str(s): v["final_return"] for s, v in res["seeds"].items()},
-           "config": cfg.to_dict(), "resumed_from": spec.get("resume"),
+           "seeds": len(spec["seeds"]), "config": cfg.to_dict(),
+           "resumed_from": spec.get("resume"),
            "concurrent_jobs": int(os.environ.get("PRETRAIN_PARALLEL", "1"))}
     (out / "records").mkdir(exist_ok=True)
+
+    def compiled(seconds: float) -> None:
+        print(f"{spec['name']} compiled in {seconds:.1f} s", flush=True)
+        # what a job stopped at the deadline leaves: pack() completes it from the metrics
+        (out / "records" / f"{spec['name']}.partial.json").write_text(
+            json.dumps(dict(rec, compile_s=seconds), indent=1))
+
+    res = run_training(cfg, spec["seeds"], run_dir, resume=resume,
+                       keep_snapshots=spec.get("snapshots", False), on_compiled=compiled)
+    steps = cfg.num_iterations * cfg.steps_per_iteration * len(spec["seeds"])
+    rec.update({"env_steps": steps, "compile_s": res["compile_s"], "wall_s": res["wall_s"],
+                "train_env_steps_per_s": steps / res["wall_s"],
+                "peak_memory_bytes": bench.peak_memory(), "best_seed": res["best_seed"],
+                "final_return": {str(s): v["final_return"] for s, v in res["seeds"].items()}})
     (out / "records" / f"{spec['name']}.json").write_text(json.dumps(rec, indent=1))
+    (out / "records" / f"{spec['name']}.partial.json").unlink(missing_ok=True)
     print(json.dumps({k: v for k, v in rec.items() if k != "config"}), flush=True)
+
+
+def stopped_record(partial: dict, run: Path) -> dict:
+    """The record of a job stopped at the deadline: its ``partial`` record (written once
+    compiled) completed from the seeds' metrics (steps trained, training wall time, last return).
+    """
+    steps, wall, final = 0, 0.0, {}
+    for metrics in sorted(run.glob("seed*/metrics.jsonl")):
+        rows = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+        if not rows:
+            continue
+        # a resumed run counts from its first update; wall_s runs from the start of training
+        steps += int(rows[-1]["env_steps"] - rows[0]["env_steps"]
+                     + partial["config"]["num_envs"] * partial["config"]["unroll_length"])
+        wall = max(wall, float(rows[-1]["wall_s"]))
+        returns = [r["episode_return"] for r in rows if r.get("episode_return") is not None]
+        final[metrics.parent.name[len("seed"):]] = returns[-1] if returns else None
+    return dict(partial, env_steps=steps, wall_s=wall,
+                train_env_steps_per_s=steps / wall if wall else None, final_return=final,
+                stopped_at_deadline=True)
 
 
 # The device returns files of at most 16 MiB (and 8 files): each job's archive stays below this.
@@ -300,8 +327,14 @@ def pack(out: Path, clean: bool = False, per_archive: int = SEEDS_PER_ARCHIVE) -
             if left_out:
                 print(f"{name}: {left_out} snapshots left out of the archive (size limit)",
                       flush=True)
-    recs = [json.loads(p.read_text()) for p in sorted((out / "records").glob("*.json"))] \
-        if (out / "records").exists() else []
+    records = out / "records"
+    for partial in sorted(records.glob("*.partial.json")) if records.exists() else []:
+        name = partial.name[:-len(".partial.json")]
+        (records / f"{name}.json").write_text(json.dumps(
+            stopped_record(json.loads(partial.read_text()), runs / name), indent=1))
+        partial.unlink()
+    recs = [json.loads(p.read_text()) for p in sorted(records.glob("*.json"))] \
+        if records.exists() else []
     out.mkdir(parents=True, exist_ok=True)  # every job may have been skipped (already trained)
     (out / "records.json").write_text(json.dumps(recs, indent=1))
     if clean:  # the device returns at most 8 files: keep only the archive and the records

@@ -98,6 +98,31 @@ def test_pretrain_splits_many_seeds_and_slims_snapshots(tmp_path):
     assert pretrain.slim_snapshots(run) == 0  # already slim: nothing rewritten
 
 
+def test_pretrain_records_a_job_stopped_at_the_deadline(tmp_path):
+    pretrain = _script("pretrain")
+    out = tmp_path / "out"
+    run = out / "runs" / "nervenet-SnakeThree-x"
+    (out / "records").mkdir(parents=True)
+    partial = {"run": run.name, "device": "NVIDIA H100 80GB HBM3", "compile_s": 50.0,
+               "config": {"num_envs": 4, "unroll_length": 8}}
+    (out / "records" / f"{run.name}.partial.json").write_text(json.dumps(partial))
+    for seed, last in ((0, 300.0), (1, None)):  # a resumed run: counting starts at 1,000
+        rows = [{"env_steps": 1000 + 32 * k, "wall_s": 0.5 * k,
+                 "episode_return": last if k == 3 else None} for k in range(1, 4)]
+        (run / f"seed{seed}").mkdir(parents=True)
+        (run / f"seed{seed}" / "metrics.jsonl").write_text(
+            "\n".join(json.dumps(r) for r in rows) + "\n")
+        _fake_checkpoint(run / f"seed{seed}", np.random.default_rng(seed))
+    _fake_checkpoint(run / "best", np.random.default_rng(2))  # pack() need not finalize it
+    pretrain.pack(out)
+    [rec] = json.loads((out / "records.json").read_text())
+    assert rec["stopped_at_deadline"] and rec["device"] == "NVIDIA H100 80GB HBM3"
+    assert rec["env_steps"] == 2 * 3 * 32 and rec["wall_s"] == 1.5
+    assert rec["train_env_steps_per_s"] == pytest.approx(192 / 1.5)
+    assert rec["final_return"] == {"0": 300.0, "1": None} and rec["compile_s"] == 50.0
+    assert not list((out / "records").glob("*.partial.json"))
+
+
 def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     zero_shot = _script("zero_shot")
     calls = []
