@@ -136,6 +136,22 @@ PLANS = {
                                  tag="-32x64-directed", snapshots=True, num_envs=32,
                                  unroll_length=64, num_minibatches=4, checkpoint_every=100,
                                  edge_direction="directed")],
+    # then the shipped SnakeThree agents' later stages (checkpoints/README.md): under `fast`
+    # physics at 128 envs x 64 and a rate of 1e-4 to 12M per seed, then under `faithful` physics
+    # with gae_lambda 1.0, a rate of 3e-5 decayed linearly over what is left and a value warm-up
+    "snake-directed-32x64-b": [job("SnakeThree", "nervenet", 12e6, seeds=tuple(range(8)),
+                                   tag="-32x64-directed-b", resume_tag="-32x64-directed",
+                                   snapshots=True, num_envs=128, unroll_length=64,
+                                   num_minibatches=4, learning_rate=1e-4, checkpoint_every=60,
+                                   edge_direction="directed")],
+    "snake-directed-32x64-faithful": [job("SnakeThree", "nervenet", 14.5e6, seeds=tuple(range(8)),
+                                          tag="-32x64-directed-faithful",
+                                          resume_tag="-32x64-directed-b", snapshots=True,
+                                          num_envs=128, unroll_length=64, num_minibatches=4,
+                                          profile="faithful", gae_lambda=1.0,
+                                          learning_rate=3e-5, lr_schedule="linear",
+                                          value_warmup=15, checkpoint_every=30,
+                                          edge_direction="directed")],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
@@ -151,12 +167,19 @@ PLANS = {
 
 
 def with_resume(spec: dict, folder: str | None) -> dict | None:
-    """The job continued from ``folder/runs/<name>`` when that exists (None: already done)."""
+    """The job continued from ``folder/runs/<name>`` when every seed has a checkpoint there,
+    else from the runs of ``resume_name`` (another job's, under other settings), else from the
+    start; None when it has already trained its steps."""
     from nervenet_jax.checkpoint import FILENAME, read_meta  # jax imported, no GPU touched
 
-    run = Path(folder or "") / "runs" / spec.get("resume_name", spec["name"])
-    files = [run / f"seed{seed}" / FILENAME for seed in spec["seeds"]]
-    if not folder or not all(f.is_file() for f in files):
+    if not folder:
+        return spec
+    for name in dict.fromkeys((spec["name"], spec.get("resume_name", spec["name"]))):
+        run = Path(folder) / "runs" / name
+        files = [run / f"seed{seed}" / FILENAME for seed in spec["seeds"]]
+        if all(f.is_file() for f in files):
+            break
+    else:
         return spec  # nothing to continue (or a seed never checkpointed): run it from the start
     done = [int(read_meta(f).get("env_steps") or 0) for f in files]
     cfg = spec["config"]

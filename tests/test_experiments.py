@@ -123,6 +123,31 @@ def test_pretrain_records_a_job_stopped_at_the_deadline(tmp_path):
     assert not list((out / "records").glob("*.partial.json"))
 
 
+def test_pretrain_resume_prefers_the_jobs_own_runs_then_the_named_ones(tmp_path):
+    pretrain = _script("pretrain")
+    [spec] = pretrain.PLANS["snake-directed-32x64-faithful"]
+    assert spec["config"]["profile"] == "faithful" and spec["resume_name"] != spec["name"]
+
+    def runs(name: str, steps: int) -> Path:
+        for seed in spec["seeds"]:
+            folder = tmp_path / "runs" / name / f"seed{seed}"
+            folder.mkdir(parents=True)
+            np.savez(folder / "checkpoint.npz",
+                     meta=np.array(json.dumps({"format": 1, "env_steps": steps})))
+        return tmp_path / "runs" / name
+
+    assert pretrain.with_resume(spec, str(tmp_path)) == spec  # nothing there: from the start
+    named = runs(spec["resume_name"], 12_000_000)
+    first = pretrain.with_resume(spec, str(tmp_path))
+    assert first["resume"] == str(named) and first["config"]["total_steps"] == 2_500_000
+    assert first["config"]["gae_lambda"] == 1.0  # the job's own settings, not the named run's
+    own = runs(spec["name"], 13_000_000)  # a later call goes on from this job's own runs
+    second = pretrain.with_resume(spec, str(tmp_path))
+    assert second["resume"] == str(own) and second["config"]["total_steps"] == 1_500_000
+    runs_done = runs(spec["name"] + "-done", 14_500_000)
+    assert pretrain.with_resume(dict(spec, name=runs_done.name), str(tmp_path)) is None
+
+
 def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     zero_shot = _script("zero_shot")
     calls = []
