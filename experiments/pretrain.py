@@ -35,6 +35,13 @@ SNAKE_SMALL = dict(SNAKE, **dict(SMALL, num_envs=128, unroll_length=16))
 # the recipe of the CPU-trained NerveNet Snakes (checkpoints/README.md): 32 envs x 64, gamma 0.99
 SNAKE_CPU = dict(COMMON, num_envs=32, unroll_length=64, num_minibatches=4, checkpoint_every=100)
 
+# the last stage of the shipped SnakeThree agents (checkpoints/README.md): `faithful` physics with
+# gae_lambda 1.0 (a `faithful` resume with 0.95 lowers its own return), a small decaying rate
+SNAKE_FAITHFUL_FINISH = dict(num_envs=128, unroll_length=64, num_minibatches=4,
+                             profile="faithful", gae_lambda=1.0, learning_rate=3e-5,
+                             lr_schedule="linear", value_warmup=15, checkpoint_every=30,
+                             edge_direction="directed")
+
 
 def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "",
         snapshots: bool = False, resume_tag: str | None = None, **kw) -> dict:
@@ -147,11 +154,14 @@ PLANS = {
     "snake-directed-32x64-faithful": [job("SnakeThree", "nervenet", 14.5e6, seeds=tuple(range(8)),
                                           tag="-32x64-directed-faithful",
                                           resume_tag="-32x64-directed-b", snapshots=True,
-                                          num_envs=128, unroll_length=64, num_minibatches=4,
-                                          profile="faithful", gae_lambda=1.0,
-                                          learning_rate=3e-5, lr_schedule="linear",
-                                          value_warmup=15, checkpoint_every=30,
-                                          edge_direction="directed")],
+                                          **SNAKE_FAITHFUL_FINISH)],
+    # the `faithful` stage straight after the first (6.0M -> 8.5M), one call cheaper: on the CPU
+    # 1M such steps from the 6.0M-step directed set moved it from 345.3 to 346.3 (session 50)
+    "snake-directed-32x64-faithful-a": [job("SnakeThree", "nervenet", 8.5e6,
+                                            seeds=tuple(range(8)),
+                                            tag="-32x64-directed-faithful-a",
+                                            resume_tag="-32x64-directed", snapshots=True,
+                                            **SNAKE_FAITHFUL_FINISH)],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

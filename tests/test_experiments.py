@@ -144,6 +144,9 @@ def test_pretrain_resume_prefers_the_jobs_own_runs_then_the_named_ones(tmp_path)
     own = runs(spec["name"], 13_000_000)  # a later call goes on from this job's own runs
     second = pretrain.with_resume(spec, str(tmp_path))
     assert second["resume"] == str(own) and second["config"]["total_steps"] == 1_500_000
+    [straight] = pretrain.PLANS["snake-directed-32x64-faithful-a"]  # the stage after the first
+    runs(straight["resume_name"], 6_000_000)
+    assert pretrain.with_resume(straight, str(tmp_path))["config"]["total_steps"] == 2_500_000
     runs_done = runs(spec["name"] + "-done", 14_500_000)
     assert pretrain.with_resume(dict(spec, name=runs_done.name), str(tmp_path)) is None
 

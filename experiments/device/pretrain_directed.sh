@@ -5,8 +5,9 @@
 # legs only, 8 vmapped seeds to 3.0M (session 44); snake-directed: SnakeThree and SnakeFour side
 # by side, 8 vmapped seeds each, 4 seeds per archive (session 49); snake-directed-64:
 # those runs continued at 128 x 64 (RESUME=folder of their runs/); snake-directed-32x64, then
-# -32x64-b and -32x64-faithful: SnakeThree by the shipped agents' recipe, stage by stage (each
-# stage goes on from its own runs in RESUME when there, else from the stage before).
+# -32x64-b and -32x64-faithful (or -32x64-faithful-a straight after the first): SnakeThree by
+# the shipped agents' recipe, stage by stage (each stage goes on from its own runs in RESUME
+# when there, else from the stage before).
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
