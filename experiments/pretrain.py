@@ -162,6 +162,11 @@ PLANS = {
                                             tag="-32x64-directed-faithful-a",
                                             resume_tag="-32x64-directed", snapshots=True,
                                             **SNAKE_FAITHFUL_FINISH)],
+    # the Snake baselines on a GPU by the recipe of the shipped CPU-trained ones (32 envs x 64,
+    # undirected), 3.0M steps each (on the CPU TreeNet was stopped at 0.6-1.0M for time)
+    "snake-baselines-32x64": [job(e, m, 3e6, tag="-32x64", snapshots=False,
+                                  **dict(SNAKE_CPU, checkpoint_every=50))
+                              for m in ("mlp", "treenet") for e in ("SnakeThree", "SnakeFour")],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),
@@ -219,7 +224,7 @@ def run_job(spec: dict, out: Path) -> None:
            "seeds": len(spec["seeds"]), "config": cfg.to_dict(),
            "resumed_from": spec.get("resume"),
            "concurrent_jobs": int(os.environ.get("PRETRAIN_PARALLEL", "1"))}
-    (out / "records").mkdir(exist_ok=True)
+    (out / "records").mkdir(parents=True, exist_ok=True)
 
     def compiled(seconds: float) -> None:
         print(f"{spec['name']} compiled in {seconds:.1f} s", flush=True)

@@ -123,6 +123,18 @@ def test_pretrain_records_a_job_stopped_at_the_deadline(tmp_path):
     assert not list((out / "records").glob("*.partial.json"))
 
 
+def test_pretrain_plans_hold_valid_configs_and_name_jobs_that_exist():
+    from nervenet_jax.train import TrainConfig
+
+    pretrain = _script("pretrain")
+    names = {spec["name"] for plan in pretrain.PLANS.values() for spec in plan}
+    for plan, specs in pretrain.PLANS.items():
+        assert len({s["name"] for s in specs}) == len(specs), plan  # one run folder per job
+        for spec in specs:
+            TrainConfig.from_dict(spec["config"]).validate()
+            assert spec.get("resume_name", spec["name"]) in names, (plan, spec["name"])
+
+
 def test_pretrain_resume_prefers_the_jobs_own_runs_then_the_named_ones(tmp_path):
     pretrain = _script("pretrain")
     [spec] = pretrain.PLANS["snake-directed-32x64-faithful"]

@@ -7,7 +7,8 @@
 # those runs continued at 128 x 64 (RESUME=folder of their runs/); snake-directed-32x64, then
 # -32x64-b and -32x64-faithful (or -32x64-faithful-a straight after the first): SnakeThree by
 # the shipped agents' recipe, stage by stage (each stage goes on from its own runs in RESUME
-# when there, else from the stage before).
+# when there, else from the stage before). snake-baselines-32x64: MLP and TreeNet on SnakeThree
+# and SnakeFour by the CPU recipe, 3 seeds, the four jobs side by side.
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
@@ -15,6 +16,7 @@ plan=${PLAN:-six-directed}
 case "$plan" in
     centipede-directed) share=(--parallel 2 --mem-fraction 0.45) ;;
     snake-directed*) share=(--parallel 2 --mem-fraction 0.45 --seeds-per-archive 4) ;;
+    snake-baselines*) share=(--parallel 4 --mem-fraction 0.2 --seeds-per-archive 3) ;;
     *) share=(--parallel 1 --mem-fraction 0.9) ;;
 esac
 python3 experiments/pretrain.py --plan "$plan" --out "$OUT" --deadline-s "${DEADLINE:-520}" \
