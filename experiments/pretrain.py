@@ -37,10 +37,10 @@ SNAKE_CPU = dict(COMMON, num_envs=32, unroll_length=64, num_minibatches=4, check
 
 # the last stage of the shipped SnakeThree agents (checkpoints/README.md): `faithful` physics with
 # gae_lambda 1.0 (a `faithful` resume with 0.95 lowers its own return), a small decaying rate
-SNAKE_FAITHFUL_FINISH = dict(num_envs=128, unroll_length=64, num_minibatches=4,
-                             profile="faithful", gae_lambda=1.0, learning_rate=3e-5,
-                             lr_schedule="linear", value_warmup=15, checkpoint_every=30,
-                             edge_direction="directed")
+SNAKE_128x64 = dict(num_envs=128, unroll_length=64, num_minibatches=4, edge_direction="directed")
+SNAKE_FAITHFUL_FINISH = dict(SNAKE_128x64, profile="faithful", gae_lambda=1.0,
+                             learning_rate=3e-5, lr_schedule="linear", value_warmup=15,
+                             checkpoint_every=30)
 
 
 def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "",
@@ -134,23 +134,20 @@ PLANS = {
     # per update, as session 22's 128-env resumes)
     "snake-directed-64": [job(e, "nervenet", 40e6, seeds=tuple(range(8)),
                               tag="-128x64-directed-resumed", resume_tag="-128x16-directed",
-                              snapshots=True, num_envs=128, unroll_length=64,
-                              num_minibatches=4, checkpoint_every=50, edge_direction="directed")
+                              snapshots=True, **dict(SNAKE_128x64, checkpoint_every=50))
                           for e in ("SnakeThree", "SnakeFour")],
     # the CPU recipe itself (32 envs x 64, the shipped directed Snakes' first 6.0M steps) with 8
     # vmapped seeds: each call trains about 2.5M steps per seed; --resume goes on to 6.0M
     "snake-directed-32x64": [job("SnakeThree", "nervenet", 6e6, seeds=tuple(range(8)),
-                                 tag="-32x64-directed", snapshots=True, num_envs=32,
-                                 unroll_length=64, num_minibatches=4, checkpoint_every=100,
-                                 edge_direction="directed")],
+                                 tag="-32x64-directed", snapshots=True,
+                                 **dict(SNAKE_CPU, edge_direction="directed"))],
     # then the shipped SnakeThree agents' later stages (checkpoints/README.md): under `fast`
     # physics at 128 envs x 64 and a rate of 1e-4 to 12M per seed, then under `faithful` physics
     # with gae_lambda 1.0, a rate of 3e-5 decayed linearly over what is left and a value warm-up
     "snake-directed-32x64-b": [job("SnakeThree", "nervenet", 12e6, seeds=tuple(range(8)),
                                    tag="-32x64-directed-b", resume_tag="-32x64-directed",
-                                   snapshots=True, num_envs=128, unroll_length=64,
-                                   num_minibatches=4, learning_rate=1e-4, checkpoint_every=60,
-                                   edge_direction="directed")],
+                                   snapshots=True,
+                                   **dict(SNAKE_128x64, learning_rate=1e-4, checkpoint_every=60))],
     "snake-directed-32x64-faithful": [job("SnakeThree", "nervenet", 14.5e6, seeds=tuple(range(8)),
                                           tag="-32x64-directed-faithful",
                                           resume_tag="-32x64-directed-b", snapshots=True,
