@@ -344,7 +344,7 @@ def test_average_checkpoints_takes_the_mean_of_one_network_only():
     from nervenet_jax import checkpoint
 
     avg = _script("average_checkpoints")
-    ck = checkpoint.load(ROOT / "checkpoints" / "nervenet" / "SnakeThree" / "seed0")
+    ck = checkpoint.load(ROOT / "checkpoints" / "nervenet" / "SnakeThree" / "seed1")
     moved = ck._replace(params=jax.tree_util.tree_map(lambda x: x + 1.0, ck.params),
                         config=dataclasses.replace(ck.config, learning_rate=1e-5))
     mean = avg.average([ck, moved])

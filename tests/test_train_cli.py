@@ -507,9 +507,9 @@ def test_vmapped_finetune_reports_the_seeds_mean(root):
     from nervenet_jax.transfer import finetune
 
     ck = root / "checkpoints" / "nervenet" / "SnakeThree"
-    ckpts = [checkpoint.load(ck / f"seed{s}") for s in (0, 1)]
+    ckpts = [checkpoint.load(ck / f"seed{s}") for s in (1, 4)]  # folders named by training seed
     lines: list[str] = []
-    out = finetune(ckpts, "SnakeFour", None, 256, 0, None, labels=[0, 1], log=lines.append,
+    out = finetune(ckpts, "SnakeFour", None, 256, 0, None, labels=[1, 4], log=lines.append,
                    batching="vmap", overrides={"num_envs": 8, "unroll_length": 16,
                                                "num_minibatches": 2, "update_epochs": 1,
                                                "max_episode_steps": 20, "reset_pool": 4,
@@ -546,33 +546,33 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
             "--finetune-num-envs", "8", "--finetune-unroll-length", "16",
             "--finetune-num-minibatches", "2", "--finetune-update-epochs", "1",
             "--finetune-max-episode-steps", "20", "--finetune-reset-pool", "4",
-            "--finetune-profile", "fast", "--finetune-value-warmup", "0", "--seeds", "0,2",
+            "--finetune-profile", "fast", "--finetune-value-warmup", "0", "--seeds", "1,5",
             "--scratch", "--compile-cache", "none"]
     assert main(argv) == 0
     err = capsys.readouterr().err  # progress lines on stderr, the table on stdout
-    assert "[transfer] zero-shot SnakeFour nervenet seed 2: reward" in err
+    assert "[transfer] zero-shot SnakeFour nervenet seed 5: reward" in err
     assert ("fine-tuning and from scratch SnakeFour: 4 run(s) x 2 iterations of 128 steps, one "
             "after another in one program (CPU) (in calls of 2 iterations, compiled first)") in err
     assert "fine-tuning and from scratch SnakeFour: done in" in err
     # the settings line: flags marked, the others from the checkpoint's last run
-    own = checkpoint.load(ck / "seed0").config
+    own = checkpoint.load(ck / "seed1").config
     assert ("fine-tuning and from scratch SnakeFour: settings profile=fast*, num_envs=8*, "
             f"unroll_length=16*, learning_rate={own.learning_rate}, "
             f"lr_schedule={own.lr_schedule}, gae_lambda={own.gae_lambda}, "
             "value_warmup=0*") in err
     # iterations count from 1; on CPU the runs go one after another and each reports
-    assert re.search(r"SnakeFour: iteration 2/2, run 4/4 \(seed 2 from scratch\), 256 steps, "
+    assert re.search(r"SnakeFour: iteration 2/2, run 4/4 \(seed 5 from scratch\), 256 steps, "
                      r"return -?\d+\.\d", err)  # episodes (20 steps) have ended by then
     assert "iteration 3/2" not in err
     table = json.loads((tmp_path / "transfer.json").read_text())
-    assert table["seeds"] == [0, 2]
+    assert table["seeds"] == [1, 5]
     row = next(r for r in table["rows"] if r["scheme"] == "nervenet")
     shots = [r["reward_mean"] for r in row["per_seed"]]
-    assert [r["seed"] for r in row["per_seed"]] == [0, 2]
+    assert [r["seed"] for r in row["per_seed"]] == [1, 5]
     assert row["reward_mean"] == pytest.approx(np.mean(shots))
     ft = row["finetune"]
     assert [x for x, _ in ft["curve"]] == [128, 256] == [x for x, _ in ft["scratch_curve"]]
-    assert ft["seeds"] == [0, 2] and len(ft["curves"]) == 2 == len(ft["scratch_curves"])
+    assert ft["seeds"] == [1, 5] and len(ft["curves"]) == 2 == len(ft["scratch_curves"])
     assert ft["curves"][0] != ft["curves"][1]  # two pre-trained seeds, two runs
     for i, (_, y) in enumerate(ft["curve"]):  # the curve is the mean of the seeds' curves
         ys = [c[i][1] for c in ft["curves"] if c[i][1] is not None]
@@ -588,7 +588,7 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
                  "--out", str(tmp_path / "bad.png")]) == 2
     assert "episode returns only" in capsys.readouterr().err
     assert not (tmp_path / "bad.png").exists()
-    for seed in (0, 2):
+    for seed in (1, 5):
         tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet" / f"seed{seed}")
         assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8
         assert tuned.config.reset_pool == 4  # a fine-tuning flag, not the checkpoint's 0
@@ -621,6 +621,8 @@ def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
         model, env = f.parts[-4], f.parts[-3]
         assert (meta["config"]["model"], meta["config"]["env"]) == (model, env), f
         assert meta["config"]["profile"] in ("fast", "faithful"), f
+        if f.parent.name.startswith("seed"):  # named by training seed, as `transfer` labels it
+            assert f.parent.name == f"seed{meta['seed']}", f
         folder = f.parent.parent.relative_to(shipped).as_posix()
         assert f"`{folder}/" in listing, f"{folder} is not in checkpoints/README.md"
         if f in files:
