@@ -35,9 +35,10 @@ SNAKE_SMALL = dict(SNAKE, **dict(SMALL, num_envs=128, unroll_length=16))
 # the recipe of the CPU-trained NerveNet Snakes (checkpoints/README.md): 32 envs x 64, gamma 0.99
 SNAKE_CPU = dict(COMMON, num_envs=32, unroll_length=64, num_minibatches=4, checkpoint_every=100)
 
-# the last stage of the shipped SnakeThree agents (checkpoints/README.md): `faithful` physics with
-# gae_lambda 1.0 (a `faithful` resume with 0.95 lowers its own return), a small decaying rate
+# directed Snakes at 128 envs x 64 (8,192 steps per update), the shape of the later stages
 SNAKE_128x64 = dict(num_envs=128, unroll_length=64, num_minibatches=4, edge_direction="directed")
+# the `faithful` stage of the shipped SnakeThree agents (checkpoints/README.md): gae_lambda 1.0
+# (a `faithful` resume with 0.95 lowers its own return), a small linearly decaying rate
 SNAKE_FAITHFUL_FINISH = dict(SNAKE_128x64, profile="faithful", gae_lambda=1.0,
                              learning_rate=3e-5, lr_schedule="linear", value_warmup=15,
                              checkpoint_every=30)
