@@ -8,7 +8,7 @@
 # -32x64-b and -32x64-faithful (or -32x64-faithful-a straight after the first): SnakeThree by
 # the shipped agents' recipe, stage by stage (each stage goes on from its own runs in RESUME
 # when there, else from the stage before). snake-baselines-32x64: MLP and TreeNet on SnakeThree
-# and SnakeFour by the CPU recipe, 3 seeds, the four jobs side by side.
+# and SnakeFour by the CPU recipe, 3 seeds, the four jobs side by side (PARALLEL=2: two at a time).
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
@@ -16,7 +16,7 @@ plan=${PLAN:-six-directed}
 case "$plan" in
     centipede-directed) share=(--parallel 2 --mem-fraction 0.45) ;;
     snake-directed*) share=(--parallel 2 --mem-fraction 0.45 --seeds-per-archive 4) ;;
-    snake-baselines*) share=(--parallel 4 --mem-fraction 0.2 --seeds-per-archive 3) ;;
+    snake-baselines*) share=(--parallel "${PARALLEL:-4}" --mem-fraction 0.2 --seeds-per-archive 3) ;;
     *) share=(--parallel 1 --mem-fraction 0.9) ;;
 esac
 python3 experiments/pretrain.py --plan "$plan" --out "$OUT" --deadline-s "${DEADLINE:-520}" \
