@@ -65,6 +65,20 @@ DIRECTED = [job(e, "nervenet", steps, tag="-small-directed", snapshots=True,
                        edge_direction="directed"))
             for e, steps in (("CentipedeSix", 5e6), ("CentipedeFour", 5e6))]
 
+
+def directed_32x64(env: str) -> dict:
+    """The first stage of the shipped SnakeThree agents' recipe: directed NerveNet by the CPU
+    recipe (32 envs x 64, `fast`), 8 vmapped seeds to 6.0M steps each."""
+    return job(env, "nervenet", 6e6, seeds=tuple(range(8)), tag="-32x64-directed",
+               snapshots=True, **dict(SNAKE_CPU, edge_direction="directed"))
+
+
+def directed_32x64_faithful_a(env: str) -> dict:
+    """Its second stage: the first stage's runs on under `faithful` physics to 8.5M steps."""
+    return job(env, "nervenet", 8.5e6, seeds=tuple(range(8)), tag="-32x64-directed-faithful-a",
+               resume_tag="-32x64-directed", snapshots=True, **SNAKE_FAITHFUL_FINISH)
+
+
 PLANS = {
     "tiny": [job("SnakeThree", "nervenet", 4096, seeds=(0, 1), num_envs=8, unroll_length=16,
                  max_episode_steps=20, checkpoint_every=4),
@@ -139,9 +153,7 @@ PLANS = {
                           for e in ("SnakeThree", "SnakeFour")],
     # the CPU recipe itself (32 envs x 64, the shipped directed Snakes' first 6.0M steps) with 8
     # vmapped seeds: each call trains about 2.5M steps per seed; --resume goes on to 6.0M
-    "snake-directed-32x64": [job("SnakeThree", "nervenet", 6e6, seeds=tuple(range(8)),
-                                 tag="-32x64-directed", snapshots=True,
-                                 **dict(SNAKE_CPU, edge_direction="directed"))],
+    "snake-directed-32x64": [directed_32x64("SnakeThree")],
     # then the shipped SnakeThree agents' later stages (checkpoints/README.md): under `fast`
     # physics at 128 envs x 64 and a rate of 1e-4 to 12M per seed, then under `faithful` physics
     # with gae_lambda 1.0, a rate of 3e-5 decayed linearly over what is left and a value warm-up
@@ -155,11 +167,10 @@ PLANS = {
                                           **SNAKE_FAITHFUL_FINISH)],
     # the `faithful` stage straight after the first (6.0M -> 8.5M), one call cheaper: on the CPU
     # 1M such steps from the 6.0M-step directed set moved it from 345.3 to 346.3 (session 50)
-    "snake-directed-32x64-faithful-a": [job("SnakeThree", "nervenet", 8.5e6,
-                                            seeds=tuple(range(8)),
-                                            tag="-32x64-directed-faithful-a",
-                                            resume_tag="-32x64-directed", snapshots=True,
-                                            **SNAKE_FAITHFUL_FINISH)],
+    "snake-directed-32x64-faithful-a": [directed_32x64_faithful_a("SnakeThree")],
+    # the same two stages for SnakeFour (the shipped NerveNet SnakeFour agents are CPU-trained)
+    "snake-directed-four-32x64": [directed_32x64("SnakeFour")],
+    "snake-directed-four-32x64-faithful-a": [directed_32x64_faithful_a("SnakeFour")],
     # the Snake baselines on a GPU by the recipe of the shipped CPU-trained ones (32 envs x 64,
     # undirected), 3.0M steps each (on the CPU TreeNet was stopped at 0.6-1.0M for time)
     "snake-baselines-32x64": [job(e, m, 3e6, tag="-32x64", snapshots=False,

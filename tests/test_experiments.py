@@ -159,6 +159,9 @@ def test_pretrain_resume_prefers_the_jobs_own_runs_then_the_named_ones(tmp_path)
     [straight] = pretrain.PLANS["snake-directed-32x64-faithful-a"]  # the stage after the first
     runs(straight["resume_name"], 6_000_000)
     assert pretrain.with_resume(straight, str(tmp_path))["config"]["total_steps"] == 2_500_000
+    [four] = pretrain.PLANS["snake-directed-four-32x64-faithful-a"]  # SnakeFour's, from its own
+    assert four["resume_name"] == pretrain.PLANS["snake-directed-four-32x64"][0]["name"]
+    assert four["config"]["env"] == "SnakeFour" != straight["config"]["env"]
     runs_done = runs(spec["name"] + "-done", 14_500_000)
     assert pretrain.with_resume(dict(spec, name=runs_done.name), str(tmp_path)) is None
 

@@ -7,7 +7,8 @@
 # those runs continued at 128 x 64 (RESUME=folder of their runs/); snake-directed-32x64, then
 # -32x64-b and -32x64-faithful (or -32x64-faithful-a straight after the first): SnakeThree by
 # the shipped agents' recipe, stage by stage (each stage goes on from its own runs in RESUME
-# when there, else from the stage before). snake-baselines-32x64: MLP and TreeNet on SnakeThree
+# when there, else from the stage before); snake-directed-four-32x64 and its -faithful-a: the
+# same two stages for SnakeFour. snake-baselines-32x64: MLP and TreeNet on SnakeThree
 # and SnakeFour by the CPU recipe, 3 seeds, the four jobs side by side (PARALLEL=2: two at a time).
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
