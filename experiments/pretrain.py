@@ -152,7 +152,7 @@ PLANS = {
                               snapshots=True, **dict(SNAKE_128x64, checkpoint_every=50))
                           for e in ("SnakeThree", "SnakeFour")],
     # the CPU recipe itself (32 envs x 64, the shipped directed Snakes' first 6.0M steps) with 8
-    # vmapped seeds: each call trains about 2.5M steps per seed; --resume goes on to 6.0M
+    # vmapped seeds: on one H100 the 6.0M fit one call (466 s, session 51); --resume goes on
     "snake-directed-32x64": [directed_32x64("SnakeThree")],
     # then the shipped SnakeThree agents' later stages (checkpoints/README.md): under `fast`
     # physics at 128 envs x 64 and a rate of 1e-4 to 12M per seed, then under `faithful` physics

@@ -1,17 +1,18 @@
 #!/usr/bin/env bash
 # Device call (issue 5, Figure 5.5): Snake 3->5 and 4->6 fine-tuning of the shipped MLP (as
 # MLPAA) and TreeNet agents, 3 seeds vmapped per run, 300k steps under the checkpoints' own
-# training settings, as the CPU runs in docs/results.md; PARALLEL (default 2) transfers at a time. Each run's
-# transfer.json, metrics and log come back in finetune.tar.gz (checkpoints left out).
+# training settings, as the CPU runs in docs/results.md; PARALLEL (default 2) transfers at a
+# time. Each run's transfer.json, metrics and log come back in finetune.tar.gz (no checkpoints).
 #   carry [".whls"]; checkpoints/ parked but for checkpoints/{mlp,treenet}/Snake{Three,Four}.
-#   DEADLINE (s) stops each transfer in time to pack; PAIRS (default all four sources): e.g. "mlp:SnakeThree:SnakeFive treenet:SnakeFour:SnakeSix"
+#   DEADLINE (s) stops each transfer in time to pack; PAIRS (default: all four), e.g.
+#   PAIRS="mlp:SnakeThree:SnakeFive treenet:SnakeFour:SnakeSix"
 source experiments/device/setup.sh
 pairs=${PAIRS:-mlp:SnakeThree:SnakeFive mlp:SnakeFour:SnakeSix treenet:SnakeThree:SnakeFive treenet:SnakeFour:SnakeSix}
 mkdir -p "$OUT/ft"
 transfer() {  # model, source env, target env
     local name="${2,,}_to_${3,,}_$1" t0=$SECONDS
-    timeout "${DEADLINE:-3600}" python3 -m nervenet_jax.cli transfer --from "checkpoints/$1/$2" --seeds all --to "$3" \
-        --models mlpaa --episodes 10 --finetune-steps 300000 --compile-cache /tmp/jax-cache \
+    timeout "${DEADLINE:-3600}" python3 -m nervenet_jax.cli transfer --from "checkpoints/$1/$2" \
+        --seeds all --to "$3" --models mlpaa --episodes 10 --finetune-steps 300000 --compile-cache /tmp/jax-cache \
         --out "$OUT/ft/$name" 2>&1 | grep -v "import warp\|import mujoco_warp" > "$OUT/ft/$name.log"
     echo "$name: $((SECONDS - t0)) s" | tee -a "$OUT/ft/$name.log"
 }
