@@ -5,7 +5,10 @@
 # time. Each run's transfer.json, metrics and log come back in finetune.tar.gz (no checkpoints).
 #   carry [".whls"]; checkpoints/ parked but for checkpoints/{mlp,treenet}/Snake{Three,Four}.
 #   DEADLINE (s) stops each transfer in time to pack; PAIRS (default: all four), e.g.
-#   PAIRS="mlp:SnakeThree:SnakeFive treenet:SnakeFour:SnakeSix"
+#   PAIRS="mlp:SnakeThree:SnakeFive treenet:SnakeFour:SnakeSix"; FLAGS, extra transfer flags,
+#   e.g. the pre-training recipe for a NerveNet set last trained under other settings:
+#   FLAGS="--finetune-profile fast --finetune-num-envs 32 --finetune-gae-lambda 0.95
+#   --finetune-learning-rate 3e-4 --finetune-lr-schedule adaptive --finetune-value-warmup 0"
 source experiments/device/setup.sh
 pairs=${PAIRS:-mlp:SnakeThree:SnakeFive mlp:SnakeFour:SnakeSix treenet:SnakeThree:SnakeFive treenet:SnakeFour:SnakeSix}
 mkdir -p "$OUT/ft"
@@ -13,7 +16,7 @@ transfer() {  # model, source env, target env
     local name="${2,,}_to_${3,,}_$1" t0=$SECONDS
     timeout "${DEADLINE:-3600}" python3 -m nervenet_jax.cli transfer --from "checkpoints/$1/$2" \
         --seeds all --to "$3" --models mlpaa --episodes 10 --finetune-steps 300000 --compile-cache /tmp/jax-cache \
-        --out "$OUT/ft/$name" 2>&1 | grep -v "import warp\|import mujoco_warp" > "$OUT/ft/$name.log"
+        ${FLAGS:-} --out "$OUT/ft/$name" 2>&1 | grep -v "import warp\|import mujoco_warp" > "$OUT/ft/$name.log"
     echo "$name: $((SECONDS - t0)) s" | tee -a "$OUT/ft/$name.log"
 }
 # each process may take its share of the card's memory only (JAX preallocates 75% by default)
