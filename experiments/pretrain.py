@@ -168,7 +168,7 @@ PLANS = {
     # the `faithful` stage straight after the first (6.0M -> 8.5M), one call cheaper: on the CPU
     # 1M such steps from the 6.0M-step directed set moved it from 345.3 to 346.3 (session 50)
     "snake-directed-32x64-faithful-a": [directed_32x64_faithful_a("SnakeThree")],
-    # the same two stages for SnakeFour (the shipped NerveNet SnakeFour agents are CPU-trained)
+    # the same two stages for SnakeFour (the shipped NerveNet SnakeFour agents since session 53)
     "snake-directed-four-32x64": [directed_32x64("SnakeFour")],
     "snake-directed-four-32x64-faithful-a": [directed_32x64_faithful_a("SnakeFour")],
     # the Snake baselines on a GPU by the recipe of the shipped CPU-trained ones (32 envs x 64,

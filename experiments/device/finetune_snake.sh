@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Device call (issue 5, Figure 5.5): Snake 3->5 and 4->6 fine-tuning of the shipped MLP (as
-# MLPAA) and TreeNet agents (NerveNet too, named in PAIRS), 3 seeds vmapped per run, 300k steps under the checkpoints' own
-# training settings, as the CPU runs in docs/results.md; PARALLEL (default 2) transfers at a
-# time. Each run's transfer.json, metrics and log come back in finetune.tar.gz (no checkpoints).
+# MLPAA) and TreeNet agents (NerveNet too, named in PAIRS), 3 seeds vmapped per run, 300k
+# steps under the checkpoints' own training settings unless FLAGS override them, as the CPU
+# runs in docs/results.md; PARALLEL (default 2) transfers at a time. Each run's transfer.json, metrics and log come back in finetune.tar.gz (no checkpoints).
 #   carry [".whls"]; checkpoints/ parked but for the sets PAIRS names (checkpoints/<model>/<Env>).
 #   DEADLINE (s) stops each transfer in time to pack; PAIRS (default: all four), e.g.
 #   PAIRS="mlp:SnakeThree:SnakeFive treenet:SnakeFour:SnakeSix"; FLAGS, extra transfer flags,
