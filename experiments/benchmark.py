@@ -1,8 +1,9 @@
-"""The GPU benchmark grid of issue 4 (same as ``nervenet-jax bench``), records to benchmarks/.
+"""The throughput benchmark grid (as ``nervenet-jax bench``), records to
+``benchmarks/results/throughput/``.
 
     python experiments/benchmark.py --envs CentipedeSix --models nervenet,treenet,mlp \
         --profiles fast,faithful --num-envs 256,4096,32768 --seeds 1,8
-    python experiments/benchmark.py --render benchmarks/results   # tables + plot into docs/
+    python experiments/benchmark.py --render benchmarks/results/throughput   # table into docs/
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from nervenet_jax import bench
+from nervenet_jax import bench, records
 
 
 def main() -> None:
@@ -18,7 +19,7 @@ def main() -> None:
     bench.add_bench_flags(p)
     args = p.parse_args()
     if args.render:
-        n = bench.render_folder(args.render, args.doc, args.plot or None)
+        n = records.render_folder(args.render, args.doc, args.plot or None)
         print(f"rendered {n} records into {args.doc}")
         return
     for rec in bench.run(bench.BenchPlan.from_args(args), out_dir=args.out):

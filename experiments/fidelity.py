@@ -27,12 +27,12 @@ OTHER = {"fast": "faithful", "faithful": "fast"}
 def measure(path: Path, episodes: int, threads: int | None) -> dict:
     """One checkpoint on its own env under its training profile and the other profile."""
     ck = checkpoint.load(path)
-    trained = ck.config.profile
-    rec = {"checkpoint": str(path), "model": ck.config.model, "env": ck.config.env,
+    trained = ck.config.env.profile
+    rec = {"checkpoint": str(path), "model": ck.config.network.model, "env": ck.config.env.name,
            "trained_profile": trained, "seed": ck.meta.get("seed"), "episodes": episodes,
            "host": platform.processor() or platform.machine()}
     for profile in (trained, OTHER[trained]):
-        policy = evaluate.policy_for(ck, ck.config.env, None, profile, 1000)
+        policy = evaluate.policy_for(ck, ck.config.env.name, None, profile, 1000)
         t0 = time.perf_counter()
         res = evaluate.evaluate(policy, episodes, backend="mujoco", threads=threads)
         rec[profile] = {k: res[k] for k in ("reward_mean", "reward_std", "length_mean")}

@@ -2,7 +2,7 @@
 
 Usage:
     python experiments/finetune_bins.py RECORD_OR_RUN [RECORD_OR_RUN ...] [--bin 5e4] [--steps 2e5]
-    e.g. benchmarks/results/finetune/centipede_6_to_10_nervenet_3seeds.json (a transfer record)
+    e.g. benchmarks/results/finetune/centipede_6_to_10_nervenet_legs_3seeds.json (a transfer record)
     and benchmarks/results/finetune/centipede_6_to_10_treenet_scratch (a run folder)
 
 Each argument is a ``transfer.json`` record (``nervenet-jax transfer --finetune-steps``; its
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nervenet_jax.config import TrainConfig
 from nervenet_jax.plotting import curve, read_metrics
 
 
@@ -46,7 +47,8 @@ def record_curves(path: Path) -> list[tuple[str, list[tuple[str, np.ndarray, np.
         config_file = path / "config.json"
         config = json.loads(config_file.read_text()) if config_file.is_file() else {}
         config = config.get("config", config)
-        label = (f"{config.get('model', '?')} from scratch on {config.get('env', '?')} "
+        flat = TrainConfig.from_dict(config).flat() if config else {}
+        label = (f"{flat.get('model', '?')} from scratch on {flat.get('env', '?')} "
                  f"({path.name})")
         seeds = read_metrics(path)
         return [(label, [(s, *curve(rows, "episode_return")) for s, rows in seeds.items()])]

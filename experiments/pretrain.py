@@ -3,7 +3,7 @@
 Usage (on the GPU machine):
     python experiments/pretrain.py --plan centipede-a --out $OUT --deadline-s 560 --parallel 2
 
-Each job (env, model, config, seeds) runs ``runner.run_training`` in a child process, so one
+Each job (env, model, config, seeds) runs ``driver.run_training`` in a child process, so one
 job's XLA compile (CPU-bound) overlaps another's training on the GPU. Jobs start in plan order,
 ``--parallel`` at a time; at the deadline unfinished jobs are stopped. Finished runs (metrics,
 one checkpoint per seed and the best one; snapshots without the optimiser state) are packed into
@@ -57,7 +57,7 @@ def job(env: str, model: str, steps: float, seeds=(0, 1, 2), tag: str = "",
     return spec
 
 
-# session 18: directed edge types (separate message functions down and up the tree), which
+# directed edge types (separate message functions down and up the tree), which
 # lifted every Snake zero-shot row above the paper; the same question for CentipedeSix and
 # CentipedeFour (one torso between two others appears only beyond four)
 DIRECTED = [job(e, "nervenet", steps, tag="-small-directed", snapshots=True,
@@ -99,23 +99,23 @@ PLANS = {
     "six-small": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True, **SMALL),
                   job("SnakeThree", "nervenet", 15e6, tag="-faithful",
                       **dict(SNAKE, profile="faithful"))],
-    # session 6: the CentipedeSix run above continued (--resume), and the Snakes at 2,048 steps
+    # the CentipedeSix run above continued (--resume), and the Snakes at 2,048 steps
     # per update (128 envs x 16: a longer unroll for gamma 0.999 than the Centipede's 8)
     "small-batch": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True, **SMALL)]
     + [job(e, "nervenet", 20e6, tag="-small", snapshots=True, **SNAKE_SMALL)
        for e in ("SnakeThree", "SnakeFour")],
-    # session 7: the CentipedeSix run above continued with a pool of start states (a shorter
+    # the CentipedeSix run above continued with a pool of start states (a shorter
     # compile), and the CPU-trained NerveNet Snakes continued on their own recipe
-    "session7": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True,
+    "six-small-pool": [job("CentipedeSix", "nervenet", 12e6, tag="-small", snapshots=True,
                      **dict(SMALL, reset_pool=4096)),
                  job("SnakeThree", "nervenet", 12e6, tag="-cpu-recipe", **SNAKE_CPU),
                  job("SnakeFour", "nervenet", 7e6, tag="-cpu-recipe", **SNAKE_CPU)],
-    # session 11: the 2,048-step variant (shipped at 1.536M steps) continued to 6M per seed,
+    # the 2,048-step variant (shipped at 1.536M steps) continued to 6M per seed,
     # every 250 updates kept, with the measured-faster network settings of the bench
     "six-small-6m": [job("CentipedeSix", "nervenet", 6e6, tag="-small", snapshots=True,
                          **dict(SMALL, reset_pool=256, message_passing="dense",
                                 matmul_precision="bf16x3"))],
-    # session 15: the same recipe from scratch on five more seeds (3-7), vmapped, to pick
+    # the same recipe from scratch on five more seeds (3-7), vmapped, to pick
     # checkpoints on the own body from more runs than three
     "six-small-seeds3to7": [job("CentipedeSix", "nervenet", 5e6, seeds=(3, 4, 5, 6, 7),
                                 tag="-small-seeds3to7", snapshots=True,
@@ -123,13 +123,13 @@ PLANS = {
                                        matmul_precision="bf16x3"))],
     "centipede-directed": DIRECTED,
     "six-directed": DIRECTED[:1],  # the CentipedeSix job alone, the card to itself
-    # session 33: the same with the normaliser's statistics pooled per kind (obs_norm="kind"),
+    # the same with the normaliser's statistics pooled per kind (obs_norm="kind"),
     # so a longer body's new and re-placed nodes meet the statistics their weights trained on
     "six-directed-kind": [job("CentipedeSix", "nervenet", 5e6, tag="-small-directed-kind",
                               snapshots=True, obs_norm="kind",
                               **dict(SMALL, reset_pool=256, message_passing="dense",
                                      matmul_precision="bf16x3", edge_direction="directed"))],
-    # session 44: directed in the legs only (hips and ankles send up the tree with functions of
+    # directed in the legs only (hips and ankles send up the tree with functions of
     # their own, the spine undirected), 9 of 11 zero-shot rows at 1.5M on two CPU seeds; eight
     # vmapped seeds to 3.0M, to read its CpCentipedeEight mean against the seed spread
     "six-legs-kind": [job("CentipedeSix", "nervenet", 3e6, seeds=tuple(range(8)),
@@ -137,7 +137,7 @@ PLANS = {
                           directed_kinds=("lefthip", "righthip", "ankle"),
                           **dict(SMALL, reset_pool=256, message_passing="dense",
                                  matmul_precision="bf16x3", edge_direction="directed"))],
-    # session 49: the directed NerveNet Snakes on a GPU from scratch, 8 vmapped seeds each (to
+    # the directed NerveNet Snakes on a GPU from scratch, 8 vmapped seeds each (to
     # pick 3 on the own body). 2,048 steps per update and gamma 0.99 as the CPU recipe, but
     # 128 envs x 16 instead of 32 x 64, so the card steps 4 times the envs per step
     "snake-directed": [job(e, "nervenet", 40e6, seeds=tuple(range(8)), tag="-128x16-directed",
@@ -146,13 +146,13 @@ PLANS = {
                        for e in ("SnakeThree", "SnakeFour")],
     # ... which learns 4-5 times slower per sample than 32 x 64 (training return 265-295 at 6.9M
     # against 325 at 6M): those runs continued with the CPU recipe's unroll of 64 (8,192 steps
-    # per update, as session 22's 128-env resumes)
+    # per update, as 128-env resumes)
     "snake-directed-64": [job(e, "nervenet", 40e6, seeds=tuple(range(8)),
                               tag="-128x64-directed-resumed", resume_tag="-128x16-directed",
                               snapshots=True, **dict(SNAKE_128x64, checkpoint_every=50))
                           for e in ("SnakeThree", "SnakeFour")],
     # the CPU recipe itself (32 envs x 64, the shipped directed Snakes' first 6.0M steps) with 8
-    # vmapped seeds: on one H100 the 6.0M fit one call (466 s, session 51); --resume goes on
+    # vmapped seeds: on one H100 the 6.0M fit one call (466 s); --resume goes on
     "snake-directed-32x64": [directed_32x64("SnakeThree")],
     # then the shipped SnakeThree agents' later stages (checkpoints/README.md): under `fast`
     # physics at 128 envs x 64 and a rate of 1e-4 to 12M per seed, then under `faithful` physics
@@ -166,9 +166,9 @@ PLANS = {
                                           resume_tag="-32x64-directed-b", snapshots=True,
                                           **SNAKE_FAITHFUL_FINISH)],
     # the `faithful` stage straight after the first (6.0M -> 8.5M), one call cheaper: on the CPU
-    # 1M such steps from the 6.0M-step directed set moved it from 345.3 to 346.3 (session 50)
+    # 1M such steps from the 6.0M-step directed set moved it from 345.3 to 346.3
     "snake-directed-32x64-faithful-a": [directed_32x64_faithful_a("SnakeThree")],
-    # the same two stages for SnakeFour (the shipped NerveNet SnakeFour agents since session 53)
+    # the same two stages for SnakeFour (the shipped NerveNet SnakeFour agents)
     "snake-directed-four-32x64": [directed_32x64("SnakeFour")],
     "snake-directed-four-32x64-faithful-a": [directed_32x64_faithful_a("SnakeFour")],
     # the Snake baselines on a GPU by the recipe of the shipped CPU-trained ones (32 envs x 64,
@@ -219,17 +219,17 @@ def run_job(spec: dict, out: Path) -> None:
     import jax
 
     from nervenet_jax import bench
-    from nervenet_jax.runner import load_resume, run_training
-    from nervenet_jax.train import TrainConfig
+    from nervenet_jax.config import TrainConfig
+    from nervenet_jax.driver import load_resume, run_training
 
     # caches the small programs only: JAX stores no program with host callbacks, and training
-    # reports its metrics by one (experiments/compile_cache.py)
+    # as one program reports its metrics by one
     jax.config.update("jax_compilation_cache_dir", "/tmp/jax-cache")
-    cfg = TrainConfig.from_dict(spec["config"])
+    cfg = TrainConfig.from_dict(spec["config"]).replace(seeds=tuple(spec["seeds"]))
     run_dir = out / "runs" / spec["name"]
     resume = load_resume(spec["resume"], spec["seeds"]) if spec.get("resume") else None
-    rec = {"run": spec["name"], "device": bench.device_name(), "env": cfg.env,
-           "model": cfg.model, "profile": cfg.profile, "num_envs": cfg.num_envs,
+    rec = {"run": spec["name"], "device": bench.device_name(), "env": cfg.env.name,
+           "model": cfg.network.model, "profile": cfg.env.profile, "num_envs": cfg.run.num_envs,
            "seeds": len(spec["seeds"]), "config": cfg.to_dict(),
            "resumed_from": spec.get("resume"),
            "concurrent_jobs": int(os.environ.get("PRETRAIN_PARALLEL", "1"))}
@@ -241,8 +241,8 @@ def run_job(spec: dict, out: Path) -> None:
         (out / "records" / f"{spec['name']}.partial.json").write_text(
             json.dumps(dict(rec, compile_s=seconds), indent=1))
 
-    res = run_training(cfg, spec["seeds"], run_dir, resume=resume,
-                       keep_snapshots=spec.get("snapshots", False), on_compiled=compiled)
+    res = run_training(cfg, run_dir, resume=resume, keep_snapshots=spec.get("snapshots", False),
+                       on_compiled=compiled, iterations_per_call=0)
     steps = cfg.num_iterations * cfg.steps_per_iteration * len(spec["seeds"])
     rec.update({"env_steps": steps, "compile_s": res["compile_s"], "wall_s": res["wall_s"],
                 "train_env_steps_per_s": steps / res["wall_s"],
@@ -364,7 +364,7 @@ def pack(out: Path, clean: bool = False, per_archive: int = SEEDS_PER_ARCHIVE) -
     runs = out / "runs"
     if runs.exists() and any(not (r / "best").exists() for r in runs.iterdir()):
         os.environ["JAX_PLATFORMS"] = "cpu"  # the children are gone; stay off the GPU
-        from nervenet_jax.runner import finalize
+        from nervenet_jax.driver import finalize
         for run in sorted(runs.iterdir()):
             if not (run / "best").exists():
                 print(f"{run.name}: stopped early, best periodic checkpoint: seed "

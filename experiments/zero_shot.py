@@ -32,11 +32,12 @@ import numpy as np
 from nervenet_jax import checkpoint, evaluate
 from nervenet_jax.plotting import plot_table
 
-COLUMNS = ("NerveNet", "MLPAA", "MLPP", "TreeNet", "Random")
-# column -> (checkpoint folder, transfer scheme)
-SOURCES_OF = {"NerveNet": ("nervenet", None), "MLPAA": ("mlp", "mlpaa"),
+COLUMNS = ("NerveNet", "NerveNet-undirected", "MLPAA", "MLPP", "TreeNet", "Random")
+# column -> (checkpoint folder, transfer scheme); NerveNet-undirected is the paper's own model
+SOURCES_OF = {"NerveNet": ("nervenet", None), "NerveNet-undirected": ("nervenet-undirected", None),
+              "MLPAA": ("mlp", "mlpaa"),
               "MLPP": ("mlp", "mlpp"), "TreeNet": ("treenet", None), "MLP": ("mlp", None)}
-PRETRAINED_COLUMNS = ("NerveNet", "MLP", "TreeNet")
+PRETRAINED_COLUMNS = ("NerveNet", "NerveNet-undirected", "MLP", "TreeNet")
 # Table 5.1 (mean reward of the pre-trained agents) and "solved" for SnakeThree.
 PAPER_PRETRAINED = {"CentipedeFour": {"NerveNet": 2799.9, "MLP": 2398.5, "TreeNet": 1429.6},
                     "CentipedeSix": {"NerveNet": 2507.1, "MLP": 2793.0, "TreeNet": 2229.7},

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import pytest
 
 from nervenet_jax import bench
+from nervenet_jax import records as bench_records_lib
 
 FIELDS = ("device", "env", "model", "profile", "num_envs", "seeds", "raw_env_steps_per_s",
           "train_env_steps_per_s", "compile_s", "peak_memory_bytes")
@@ -41,25 +42,30 @@ def test_multi_seed_record_has_its_wall_ratio(records):
     one, two = records[0]
     assert "wall_ratio_vs_one_seed" not in one
     assert two["wall_ratio_vs_one_seed"] == pytest.approx(two["train_wall_s"] / one["train_wall_s"])
-    table = bench.render([one, two])
+    table = bench_records_lib.render([one, two])
     assert table.count("\n") == 3 and "SnakeThree" in table
 
 
 def test_training_in_calls_is_timed_as_the_cli_runs_it(tmp_path, monkeypatch):
-    """``--iterations-per-call``: the CLI's host loop (``train.compile_in_calls``, run for real
-    in tests/test_train_cli.py) compiled once and run twice, warm then timed; its own file."""
+    """``--iterations-per-call``: the CLI's driver (``driver.compile_runs``, run for real in
+    tests/test_train_cli.py) compiled once and run twice, warm then timed; its own file."""
+    from nervenet_jax import driver
+
     compiled, loops = [], []
 
-    def compile_in_calls(config, length, args, callback, setup=None, batching=None):
-        compiled.append((config.num_iterations, length, len(args[0]), setup.config.env))
-        callback(0, 1, {"loss": 0.0}, seconds=0.1)  # the loop's metrics are dropped
-        return lambda: loops.append(length) or types.SimpleNamespace(params=jnp.zeros(2))
+    def compile_runs(config, args, callback=None, on_params=None, setup=None,
+                     iterations_per_call=10, batching=None):
+        compiled.append((config.num_iterations, iterations_per_call, len(args[0]),
+                         config.env.name, callback))
+        go = lambda: loops.append(iterations_per_call) or types.SimpleNamespace(  # noqa: E731
+            params=jnp.zeros(2))
+        return driver.Compiled(go, 0.5)
 
-    monkeypatch.setattr(bench, "compile_in_calls", compile_in_calls)
+    monkeypatch.setattr(driver, "compile_runs", compile_runs)
     plan = bench.BenchPlan(envs=("SnakeThree",), models=("mlp",), num_envs=(2,), seeds=(2,),
                            unroll_length=4, iterations=3, raw_steps=0, iterations_per_call=5)
     (rec,) = bench.run(plan, tmp_path)
-    assert compiled == [(3, 5, 2, "SnakeThree")] and loops == [5, 5]
+    assert compiled == [(3, 5, 2, "SnakeThree", None)] and loops == [5, 5]
     assert rec["iterations_per_call"] == 3  # no more than the run has
     assert rec["train_env_steps_per_s"] > 0 and rec["mujoco_mjx"]
     (path,) = tmp_path.glob("*.json")
@@ -75,7 +81,8 @@ def test_raw_steps_zero_times_training_alone(tmp_path, monkeypatch):
     calls = []
 
     def training(cfg, seeds, iterations_per_call=0):
-        calls.append((cfg.env, cfg.model, cfg.num_envs, cfg.reset_pool, seeds))
+        calls.append((cfg.env.name, cfg.network.model, cfg.run.num_envs, cfg.perf.reset_pool,
+                      seeds))
         return {"train_env_steps_per_s": 100.0, "compile_s": 2.0, "train_wall_s": 0.5}
 
     def no_raw(*args, **kwargs):
@@ -91,7 +98,7 @@ def test_raw_steps_zero_times_training_alone(tmp_path, monkeypatch):
     assert rec["raw_env_steps_per_s"] is None and "train_over_raw" not in rec
     assert rec["train_env_steps_per_s"] == 100.0 and rec["compile_s"] == 2.0
     assert json.loads(next(tmp_path.glob("*.json")).read_text()) == rec
-    assert "SnakeThree" in bench.render([rec])
+    assert "SnakeThree" in bench_records_lib.render([rec])
     with pytest.raises(ValueError, match="measures nothing"):
         bench.run(bench.BenchPlan(raw_steps=0, skip_train=True), None)
 
@@ -100,7 +107,7 @@ def test_prop_loops_are_a_grid_axis_for_the_gnns_only(tmp_path, monkeypatch):
     calls = []
 
     def training(cfg, seeds, iterations_per_call=0):
-        calls.append((cfg.model, cfg.prop_loop))
+        calls.append((cfg.network.model, cfg.perf.prop_loop))
         return {"train_env_steps_per_s": 100.0, "compile_s": 2.0, "train_wall_s": 0.5}
 
     monkeypatch.setattr(bench, "training", training)
@@ -123,7 +130,7 @@ def test_rk4_loops_are_a_grid_axis_for_rk4_profiles_only(tmp_path, monkeypatch):
                 "reset_pool": pool}
 
     def training(cfg, seeds, iterations_per_call=0):
-        trains.append((cfg.profile, cfg.rk4_loop))
+        trains.append((cfg.env.profile, cfg.perf.rk4_loop))
         return {"train_env_steps_per_s": 40.0, "compile_s": 2.0, "train_wall_s": 0.5}
 
     monkeypatch.setattr(bench, "raw_stepping", raw_stepping)
@@ -152,7 +159,7 @@ def test_gnn_variants_get_their_own_file_names(tmp_path):
     rec.update(matmul_precision="bf16x3", typed_matmul="select", reset_pool=4096)
     assert bench._write(rec, tmp_path).name == \
         "nvidia-h100-80gb-hbm3_CentipedeSix_nervenet_bf16x3_select_pool4096_fast_n4096_s1.json"
-    assert "bf16x3_select_pool4096" in bench.render([rec])
+    assert "bf16x3_select_pool4096" in bench_records_lib.render([rec])
     rec.update(batch_mode="map")  # a lax.map record does not overwrite the vmap one
     assert bench._write(rec, tmp_path).name.endswith("_pool4096_map_fast_n4096_s1.json")
     rec.update(batch_mode="vmap", prop_loop="unroll")  # nor an unrolled one the scanned one
@@ -172,9 +179,9 @@ def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_pat
     raw = {"device": "NVIDIA H100 80GB HBM3", "env": "SnakeThree", "profile": "fast",
            "num_envs": 4096, "raw_env_steps_per_s": 2.0e5, "batch_mode": "vmap"}
     (folder / "env_raw.json").write_text(json.dumps(raw))
-    assert len(bench.bench_records(folder)) == 3
+    assert len(bench_records_lib.bench_records(folder)) == 3
 
-    series = bench.throughput_series(bench.bench_records(folder))
+    series = bench_records_lib.throughput_series(bench_records_lib.bench_records(folder))
     train = [k for k in series if "mlp x1 seeds" in k]
     assert len(train) == 1 and series[train[0]] == ([2], [recs[0]["train_env_steps_per_s"]])
     raw_lines = [k for k in series if "raw stepping" in k]
@@ -188,70 +195,12 @@ def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_pat
     first = doc.read_text()
     assert plot.stat().st_size > 0 and "](pics/throughput.png)" in first
     assert first.startswith("# Benchmarks\n\nhand-written notes\n")
-    assert first.count(bench.RENDER_START) == 1 and "3 records." in first
+    assert first.count(bench_records_lib.RENDER_START) == 1 and "3 records." in first
     (folder / "env_raw.json").unlink()
     assert cli.main(args) == 0
     second = doc.read_text()
-    assert second.count(bench.RENDER_START) == 1 and "2 records." in second
+    assert second.count(bench_records_lib.RENDER_START) == 1 and "2 records." in second
     assert "hand-written notes" in second and "3 records." not in second
 
     assert cli.main(["bench", "--render", str(tmp_path / "pics"), "--doc", str(doc)]) == 2
     assert doc.read_text() == second
-
-
-def test_op_times_reads_gpu_kernels_by_hlo_op_without_derived_lines():
-    """A raw device trace (no "XLA Ops" line) is read from its stream lines, each kernel charged
-    to its ``hlo_op``; with an "XLA Ops" line that line alone is summed, so nothing counts twice."""
-    from types import SimpleNamespace as NS
-
-    def ev(name, ns, **stats):
-        return NS(name=name, duration_ns=ns, stats=list(stats.items()))
-
-    stream = NS(name="Stream #13(Compute)", events=[
-        ev("sm90_xmma_gemm_f32", 3000, hlo_op="custom-call.4"),
-        ev("sm90_xmma_gemm_f32", 1000, hlo_op="custom-call.4"),
-        ev("loop_fusion_2", 2000, hlo_op="loop_fusion.2"),
-        ev("MemcpyD2D", 500)])
-    gpu = NS(name="/device:GPU:0", lines=[stream, NS(name="XLA Modules", events=[
-        ev("jit_update", 9000)])])
-    host = NS(name="/host:CPU", lines=[NS(name="worker", events=[ev("host_op", 7000)])])
-    r = bench.op_times([host, gpu])
-    assert r["source"].startswith("kernels")
-    ops = {o["name"]: (o["total_s"], o["count"]) for o in r["ops"]}
-    approx = pytest.approx
-    assert ops == {"custom-call.4": (approx(4e-6), 2), "loop_fusion.2": (approx(2e-6), 1),
-                   "MemcpyD2D": (approx(5e-7), 1)}
-    assert r["total_s"] == pytest.approx(6.5e-6)
-    assert r["lines"]["/device:GPU:0|XLA Modules"] == 1
-    derived = NS(name="XLA Ops", events=[ev("fusion.7", 4000), ev("fusion.8", 1000)])
-    r = bench.op_times([NS(name="/device:GPU:0", lines=[stream, derived])])
-    assert r["source"] == "XLA Ops lines"
-    assert r["total_s"] == pytest.approx(5e-6)
-    assert [o["name"] for o in r["ops"]] == ["fusion.7", "fusion.8"]
-    assert r["kinds"][0]["name"] == "fusion" and r["kinds"][0]["count"] == 2
-
-
-def test_trace_scopes_splits_device_time_by_named_scope():
-    """Each traced op is charged to the named scope in its HLO name stack, its backward pass
-    marked; a scope that runs nothing gets no time."""
-    import jax
-    import jax.numpy as jnp
-
-    def f(x):
-        with jax.named_scope("cheap"):
-            y = jnp.tanh(x[:8] @ x[:, :8])
-        with jax.named_scope("costly"):
-            z = jnp.sin(x @ x) @ x @ x
-        return jnp.sum(y) + jnp.sum(z)
-
-    x = jnp.ones((192, 192))
-    compiled = jax.jit(jax.grad(f)).lower(x).compile()
-    jax.block_until_ready(compiled(x))
-    names = bench.hlo_op_names(compiled.as_text())
-    assert any("costly" in op for op in names.values())
-    r = bench.profile_scopes(compiled, x, scopes=("cheap", "costly", "absent"))
-    assert r["scopes"]["absent"] == 0.0
-    assert r["scopes"]["costly"] > r["scopes"]["cheap"] > 0.0
-    assert 0.0 < r["backward_s"]["costly"] <= r["scopes"]["costly"]
-    covered = sum(r["scopes"].values()) + r["unscoped_s"] + r["unresolved_s"]
-    assert covered == pytest.approx(r["total_s"])

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import gzip
 import importlib.util
 import json
 import os
-import re
 import sys
 import tarfile
 from pathlib import Path
@@ -227,32 +225,6 @@ def test_zero_shot_block_goes_into_a_fresh_docs_folder(tmp_path):
     assert text.startswith("# Results") and "B" in text and "\nA\n" not in text
 
 
-def test_profile_update_times_a_tiny_update(tmp_path):
-    """``profile_update.profile`` compiles and runs the real forward pass and PPO update."""
-    from nervenet_jax.train import TrainConfig
-
-    profile_update = _script("profile_update")
-    cfg = TrainConfig(env="SnakeThree", model="nervenet", num_envs=4, unroll_length=4,
-                      num_minibatches=2, update_epochs=1, prop_steps=1, typed_matmul="select")
-    times = profile_update.profile(cfg, repeats=1, hlo_dir=tmp_path, with_trace=True)
-    assert set(times) == {"forward_s", "forward_compile_s", "update_s", "update_compile_s",
-                          "update_trace", "update_hlo"}
-    assert all(times[k] > 0 for k in ("forward_s", "forward_compile_s", "update_s",
-                                      "update_compile_s"))
-    tr = times["update_trace"]
-    assert tr["ops"] and tr["total_s"] > 0
-    shares = [op["share"] for op in tr["ops"]]
-    assert shares == sorted(shares, reverse=True) and 0 < sum(shares) <= 1 + 1e-9
-    assert all(op["count"] >= 1 for op in tr["ops"])
-    kinds = {k["name"]: k["total_s"] for k in tr["kinds"]}
-    top = tr["ops"][0]
-    assert kinds[re.sub(r"[._-]?\d+$", "", top["name"])] >= top["total_s"]  # its kind
-    assert not any(k["name"][-1].isdigit() for k in tr["kinds"])
-    assert not any(k["name"] in ("while", "conditional") for k in tr["kinds"])  # containers
-    with gzip.open(times["update_hlo"], "rt") as f:
-        assert "HloModule" in f.read()
-
-
 def test_finetune_bins_carry_gaps_and_read_both_record_kinds(tmp_path):
     fb = _script("finetune_bins")
     x, y = fb.carried([(2048, None), (4096, 10.0), (6144, None), (8192, 30.0)])
@@ -337,49 +309,3 @@ def test_pick_checkpoints_lists_candidates_from_a_step_and_picks_per_seed(tmp_pa
                                         "seed1": str(tmp_path / "seed1")}
     with pytest.raises(ValueError, match="no seed"):
         pick.candidates(tmp_path / "seed0", 0)
-
-
-def test_average_checkpoints_takes_the_mean_of_one_network_only():
-    import dataclasses
-
-    import jax
-
-    from nervenet_jax import checkpoint
-
-    avg = _script("average_checkpoints")
-    ck = checkpoint.load(ROOT / "checkpoints" / "nervenet" / "SnakeThree" / "seed1")
-    moved = ck._replace(params=jax.tree_util.tree_map(lambda x: x + 1.0, ck.params),
-                        config=dataclasses.replace(ck.config, learning_rate=1e-5))
-    mean = avg.average([ck, moved])
-    for got, want in zip(jax.tree_util.tree_leaves(mean), jax.tree_util.tree_leaves(ck.params)):
-        np.testing.assert_allclose(got, np.asarray(want) + 0.5, rtol=1e-6, atol=1e-6)
-    for field, value in (("hidden", 32), ("prop_steps", 3)):  # same shapes, other network
-        with pytest.raises(ValueError, match=field):
-            avg.average([ck, ck._replace(config=dataclasses.replace(ck.config, **{field: value}))])
-    with pytest.raises(ValueError, match="at least one"):
-        avg.average([])
-
-
-def test_normaliser_by_position_maps_the_tail_to_the_tail():
-    pos = _script("normaliser_by_position")
-    from nervenet_jax import assets, graph
-    from nervenet_jax.ppo import RunningStats
-
-    # Six has torsos 0-2; in Eight torso 2 is a middle one and the new torso 3 is the tail
-    assert pos.source_name("body_1", 3, 4) == "body_1"
-    assert pos.source_name("body_2", 3, 4) == "body_1"
-    assert pos.source_name("body_3", 3, 4) == "body_2"
-    assert pos.source_name("lefthip_6", 3, 4) == "lefthip_4"
-    assert pos.source_name("ankle_7", 3, 4) == "ankle_5"
-    assert pos.source_name("righthip_5", 3, 4) == "righthip_3"
-    assert pos.source_name("bodyupdown_2", 3, 4) == "bodyupdown_1"
-    with pytest.raises(ValueError, match="not a Centipede node"):
-        pos.torso_index("pod_2")
-    six, eight = (graph.from_mjcf(assets.all_models()[n]) for n in ("CentipedeSix",
-                                                                     "CentipedeEight"))
-    mean = np.arange(six.observation_size, dtype=np.float32)
-    out = pos.stats_by_position(RunningStats(mean, np.ones_like(mean), np.ones(())), six, eight)
-    src = dict(zip(six.node_names, six.node_obs))
-    dst = dict(zip(eight.node_names, eight.node_obs))
-    np.testing.assert_array_equal(np.asarray(out.mean)[dst["ankle_7"]], mean[src["ankle_5"]])
-    np.testing.assert_array_equal(np.asarray(out.mean)[dst["torso_0"]], mean[src["torso_0"]])

@@ -1,12 +1,43 @@
 """Networks (padding invariance, variants) and PPO pieces (GAE, normaliser, loss)."""
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from nervenet_jax import assets, graph, models
+from nervenet_jax.config import TrainConfig
 from nervenet_jax.ppo import gae, init_stats, normalize, pool_stats, update_stats
+
+
+class Spec(NamedTuple):
+    """Network and speed settings of one graph network, by flag name (a test's shorthand)."""
+
+    hidden: int = 64
+    kind_embed: int = 32
+    prop_steps: int = 4
+    aggregation: str = "mean"
+    update: str = "gru"
+    output: str = "shared"
+    value: str = "mlp"
+    edge_direction: str = "undirected"
+    directed_kinds: tuple[str, ...] = ()
+    message_passing: str = "segment"
+    layout: str = "batch"
+    typed_matmul: str = "gather"
+    weight_grad: str = "dot"
+    matmul_precision: str = "float32"
+    prop_loop: str = "unroll"
+
+
+def make(model: str, g: graph.PaddedGraph, spec: Spec = Spec()) -> models.Network:
+    """``models.make_network`` of the settings ``spec`` (validated as the config does)."""
+    cfg = TrainConfig.from_flat(model=model, **spec._asdict())
+    cfg.network.validate()
+    cfg.perf.validate()
+    return models.make_network(model, g, cfg.network, cfg.perf)
 
 SIX = graph.from_mjcf(assets.all_models()["CentipedeSix"])
 SIX_STAR = graph.from_mjcf(assets.all_models()["CentipedeSix"], star=True)
@@ -14,26 +45,26 @@ OBS = jax.random.normal(jax.random.PRNGKey(1), (5, SIX.observation_size))
 
 
 @pytest.mark.parametrize("model,spec", [
-    ("nervenet", models.GNNSpec()),
-    ("nervenet", models.GNNSpec(message_passing="dense", output="per_kind", value="gnn")),
-    ("nervenet", models.GNNSpec(aggregation="max", update="mlp", value="shared")),
-    ("nervenet", models.GNNSpec(aggregation="sum", prop_steps=2)),
-    ("nervenet", models.GNNSpec(edge_direction="directed", message_passing="dense")),
-    ("nervenet", models.GNNSpec(edge_direction="directed", message_passing="senders")),
-    ("nervenet", models.GNNSpec(edge_direction="tied", message_passing="senders")),
-    ("treenet", models.GNNSpec()),
-    ("treenet", models.GNNSpec(edge_direction="directed")),
-    ("mlp", models.GNNSpec()),
+    ("nervenet", Spec()),
+    ("nervenet", Spec(message_passing="dense", output="per_kind", value="gnn")),
+    ("nervenet", Spec(aggregation="max", update="mlp", value="shared")),
+    ("nervenet", Spec(aggregation="sum", prop_steps=2)),
+    ("nervenet", Spec(edge_direction="directed", message_passing="dense")),
+    ("nervenet", Spec(edge_direction="directed", message_passing="senders")),
+    ("nervenet", Spec(edge_direction="tied", message_passing="senders")),
+    ("treenet", Spec()),
+    ("treenet", Spec(edge_direction="directed")),
+    ("mlp", Spec()),
 ])
 def test_padding_is_invisible(model, spec):
     ag = SIX_STAR if model == "treenet" else SIX
-    net = models.make_network(model, graph.pad(ag), spec)
+    net = make(model, graph.pad(ag), spec)
     params = net.init(jax.random.PRNGKey(0))
     mean, log_std, value = jax.jit(net.apply)(params, OBS)
     assert mean.shape == (5, 16) and log_std.shape == (5, 16) and value.shape == (5,)
     big = graph.pad(ag, num_nodes=30, num_edges=70, obs_per_node=20, num_actions=21,
                     observation_size=160)
-    net2 = models.make_network(model, big, spec)
+    net2 = make(model, big, spec)
     params2 = models.pad_params(params, net2.init(jax.random.PRNGKey(5)))
     mean2, log_std2, value2 = net2.apply(params2, graph.pad_observation(OBS, 160))
     np.testing.assert_allclose(mean2[:, :16], mean, atol=1e-5)
@@ -43,11 +74,11 @@ def test_padding_is_invisible(model, spec):
 
 
 def test_nervenet_weights_drive_any_size():
-    spec = models.GNNSpec(prop_steps=2)
-    net6 = models.make_network("nervenet", graph.pad(SIX), spec)
+    spec = Spec(prop_steps=2)
+    net6 = make("nervenet", graph.pad(SIX), spec)
     params = net6.init(jax.random.PRNGKey(0))
     forty = graph.from_mjcf(assets.all_models()["CentipedeForty"])
-    net40 = models.make_network("nervenet", graph.pad(forty, kinds=SIX.kinds), spec)
+    net40 = make("nervenet", graph.pad(forty, kinds=SIX.kinds), spec)
     moved = models.transfer_params("nervenet", params, net40.init(jax.random.PRNGKey(1)), SIX,
                                    forty)
     assert jax.tree_util.tree_map(jnp.shape, moved["gnn"]) == \
@@ -60,9 +91,9 @@ def test_nervenet_weights_drive_any_size():
 def test_directed_edges_split_the_message_functions(message_passing):
     # with the up-the-tree functions equal to the down ones, directed is undirected; with other
     # up functions the actions change, so direction reaches the output
-    spec = models.GNNSpec(prop_steps=2, message_passing=message_passing)
-    undirected = models.make_network("nervenet", graph.pad(SIX), spec)
-    directed = models.make_network("nervenet", graph.pad(SIX),
+    spec = Spec(prop_steps=2, message_passing=message_passing)
+    undirected = make("nervenet", graph.pad(SIX), spec)
+    directed = make("nervenet", graph.pad(SIX),
                                    spec._replace(edge_direction="directed"))
     params = undirected.init(jax.random.PRNGKey(0))
     shapes = jax.tree_util.tree_map(jnp.shape, directed.init(jax.random.PRNGKey(0)))
@@ -78,38 +109,38 @@ def test_directed_edges_split_the_message_functions(message_passing):
 
 
 def test_directed_kinds_give_own_up_functions_to_those_kinds_alone():
-    base = models.GNNSpec(prop_steps=2, edge_direction="directed")
-    undirected = models.make_network("nervenet", graph.pad(SIX),
+    base = Spec(prop_steps=2, edge_direction="directed")
+    undirected = make("nervenet", graph.pad(SIX),
                                      base._replace(edge_direction="undirected"))
     params = undirected.init(jax.random.PRNGKey(0))
     flipped = {**params, "gnn": {**params["gnn"], "message": jax.tree_util.tree_map(
         lambda w: jnp.concatenate([w, -w]), params["gnn"]["message"])}}
     mean = undirected.apply(params, OBS)[0]
     # the root sends nothing up the tree: its up functions are never read
-    rooted = models.make_network("nervenet", graph.pad(SIX),
+    rooted = make("nervenet", graph.pad(SIX),
                                  base._replace(directed_kinds=("root",)))
     np.testing.assert_allclose(rooted.apply(flipped, OBS)[0], mean, atol=1e-6)
     spine = base._replace(directed_kinds=("body", "bodyupdown"))
-    outs = [models.make_network("nervenet", graph.pad(SIX), spine._replace(message_passing=m))
+    outs = [make("nervenet", graph.pad(SIX), spine._replace(message_passing=m))
             .apply(flipped, OBS)[0] for m in ("segment", "dense", "senders")]
     assert float(jnp.abs(outs[0] - mean).max()) > 1e-3  # the spine's up functions are read
     for other in outs[1:]:
         np.testing.assert_allclose(other, outs[0], atol=1e-5)
-    full = models.make_network("nervenet", graph.pad(SIX), base).apply(flipped, OBS)[0]
+    full = make("nervenet", graph.pad(SIX), base).apply(flipped, OBS)[0]
     assert float(jnp.abs(full - outs[0]).max()) > 1e-3  # the legs' are not
-    with pytest.raises(ValueError, match="needs edge_direction"):
-        models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(directed_kinds=("body",)))
+    with pytest.raises(ValueError, match="needs --edge-direction"):
+        make("nervenet", graph.pad(SIX), Spec(directed_kinds=("body",)))
     with pytest.raises(ValueError, match="not node kinds"):
-        models.make_network("nervenet", graph.pad(SIX), base._replace(directed_kinds=("tail",)))
+        make("nervenet", graph.pad(SIX), base._replace(directed_kinds=("tail",)))
 
 
 def test_tied_directions_start_undirected_and_learn_apart():
     """edge_direction='tied' is the undirected network at initialisation, the directed one
     whose functions are the shared weights plus the differences afterwards, and its gradient
     reaches both the shared weights and each direction's difference."""
-    spec = models.GNNSpec(prop_steps=2, message_passing="senders", layout="node")
+    spec = Spec(prop_steps=2, message_passing="senders", layout="node")
     pg = graph.pad(SIX)
-    undirected, directed, tied = (models.make_network("nervenet", pg,
+    undirected, directed, tied = (make("nervenet", pg,
                                                       spec._replace(edge_direction=d))
                                   for d in ("undirected", "directed", "tied"))
     key = jax.random.PRNGKey(0)
@@ -137,8 +168,8 @@ def test_tied_directions_start_undirected_and_learn_apart():
 
 def test_mlpaa_keeps_the_shared_part():
     eight = graph.from_mjcf(assets.all_models()["CentipedeEight"])
-    net6 = models.make_network("mlp", graph.pad(SIX))
-    net8 = models.make_network("mlp", graph.pad(eight))
+    net6 = make("mlp", graph.pad(SIX))
+    net8 = make("mlp", graph.pad(eight))
     p6 = net6.init(jax.random.PRNGKey(0))
     p6 = jax.tree_util.tree_map(lambda x: x + 0.1, p6)  # non-zero biases and log-stds
     p8 = models.transfer_params("mlp", p6, net8.init(jax.random.PRNGKey(1)), SIX, eight,
@@ -193,32 +224,32 @@ def test_normaliser_of_new_nodes_pools_their_kind():
 
 
 @pytest.mark.parametrize("spec", [
-    models.GNNSpec(prop_steps=2, output="per_kind"),
-    models.GNNSpec(prop_steps=2, message_passing="dense", value="gnn"),
+    Spec(prop_steps=2, output="per_kind"),
+    Spec(prop_steps=2, message_passing="dense", value="gnn"),
 ])
 def test_typed_matmuls_agree(spec):
     """Every typed-matmul implementation computes the same network (segment and dense)."""
-    net = models.make_network("nervenet", graph.pad(SIX), spec)
+    net = make("nervenet", graph.pad(SIX), spec)
     params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
     ref = net.apply(params, OBS)
     for impl in models.TYPED_MATMULS[1:]:
-        other = models.make_network("nervenet", graph.pad(SIX), spec._replace(typed_matmul=impl))
+        other = make("nervenet", graph.pad(SIX), spec._replace(typed_matmul=impl))
         for a, b in zip(other.apply(params, OBS), ref):
             np.testing.assert_allclose(a, b, atol=2e-5)
 
 
 @pytest.mark.parametrize("model,spec", [
-    ("nervenet", models.GNNSpec(prop_steps=2, output="per_kind", typed_matmul="group")),
-    ("nervenet", models.GNNSpec(prop_steps=2, message_passing="dense", value="gnn")),
-    ("nervenet", models.GNNSpec(aggregation="max", update="mlp", value="shared",
+    ("nervenet", Spec(prop_steps=2, output="per_kind", typed_matmul="group")),
+    ("nervenet", Spec(prop_steps=2, message_passing="dense", value="gnn")),
+    ("nervenet", Spec(aggregation="max", update="mlp", value="shared",
                                 typed_matmul="select")),
-    ("treenet", models.GNNSpec(prop_steps=2, message_passing="dense", typed_matmul="stack")),
+    ("treenet", Spec(prop_steps=2, message_passing="dense", typed_matmul="stack")),
 ])
 def test_node_major_layout_agrees(model, spec):
     """layout='node' computes the same network as 'batch', over any leading batch shape."""
     pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
-    net = models.make_network(model, pg, spec)
-    node = models.make_network(model, pg, spec._replace(layout="node"))
+    net = make(model, pg, spec)
+    node = make(model, pg, spec._replace(layout="node"))
     params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
     obs = jnp.stack([OBS, -OBS])  # (2, 5, obs): two leading axes
     for o in (obs, OBS[0]):
@@ -226,7 +257,7 @@ def test_node_major_layout_agrees(model, spec):
             assert a.shape == b.shape
             np.testing.assert_allclose(a, b, atol=2e-5)
     with pytest.raises(ValueError, match="layout"):
-        models.make_network(model, pg, spec._replace(layout="nodes"))
+        make(model, pg, spec._replace(layout="nodes"))
 
 
 @pytest.mark.parametrize("model,direction,layout", [
@@ -237,10 +268,10 @@ def test_senders_message_passing_agrees_with_dense(model, direction, layout):
     """message_passing='senders' (messages only from each edge type's senders) computes the
     dense network and its gradients."""
     pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
-    spec = models.GNNSpec(prop_steps=2, message_passing="dense", edge_direction=direction,
+    spec = Spec(prop_steps=2, message_passing="dense", edge_direction=direction,
                           layout=layout, value="gnn")
-    dense = models.make_network(model, pg, spec)
-    senders = models.make_network(model, pg, spec._replace(message_passing="senders"))
+    dense = make(model, pg, spec)
+    senders = make(model, pg, spec._replace(message_passing="senders"))
     _assert_same_network(senders, dense)
 
 
@@ -259,29 +290,29 @@ def _assert_same_network(net: models.Network, ref: models.Network) -> None:
 
 
 @pytest.mark.parametrize("model,spec", [
-    ("nervenet", models.GNNSpec(prop_steps=2, message_passing="senders", layout="node",
+    ("nervenet", Spec(prop_steps=2, message_passing="senders", layout="node",
                                 edge_direction="directed", value="gnn", prop_loop="scan")),
-    ("treenet", models.GNNSpec(prop_steps=3, aggregation="max", update="mlp", prop_loop="scan")),
+    ("treenet", Spec(prop_steps=3, aggregation="max", update="mlp", prop_loop="scan")),
 ])
 def test_unrolled_propagation_agrees_with_the_scan(model, spec):
     """prop_loop='unroll' (a Python loop over the steps, the default) computes the scan's
     network and gradients; an unknown loop is refused by name."""
-    assert models.GNNSpec().prop_loop == "unroll"
+    assert Spec().prop_loop == "unroll"
     pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
-    scan = models.make_network(model, pg, spec)
-    unroll = models.make_network(model, pg, spec._replace(prop_loop="unroll"))
+    scan = make(model, pg, spec)
+    unroll = make(model, pg, spec._replace(prop_loop="unroll"))
     params = scan.init(jax.random.PRNGKey(0))
     programs = [str(jax.make_jaxpr(net.apply)(params, OBS)) for net in (scan, unroll)]
     assert "scan[" in programs[0] and "scan[" not in programs[1]
     _assert_same_network(unroll, scan)
-    with pytest.raises(ValueError, match="propagation loop"):
-        models.make_network(model, pg, spec._replace(prop_loop="while"))
+    with pytest.raises(ValueError, match="prop-loop"):
+        make(model, pg, spec._replace(prop_loop="while"))
 
 
 def test_split_weight_gradient_agrees_with_the_plain_one():
     """weight_grad='split' (chunked weight-gradient reduction) gives autodiff's gradients,
     for plain and per-node (node-major) weights, under vmap, and chunks that tile the rows."""
-    from nervenet_jax.models.layers import matmul, split_chunks
+    from nervenet_jax.models.kernels import matmul_for, split_chunks
 
     assert split_chunks(100) == 1 and split_chunks(1024) == 4
     for rows, batch in ((557_056, 17), (131_072, 1), (1000, 3), (997, 1)):
@@ -292,7 +323,7 @@ def test_split_weight_gradient_agrees_with_the_plain_one():
              (jax.random.normal(k[2], (3, 2, 512, 8)), jax.random.normal(k[3], (3, 8, 5)))]
     for x, w in cases:
         def loss(x, w, wg):
-            return jnp.sum(jnp.sin(matmul(x, w, weight_grad=wg)))
+            return jnp.sum(jnp.sin(matmul_for(wg)(x, w)))
 
         ref = jax.grad(loss, argnums=(0, 1))(x, w, "dot")
         got = jax.grad(loss, argnums=(0, 1))(x, w, "split")
@@ -303,19 +334,19 @@ def test_split_weight_gradient_agrees_with_the_plain_one():
         np.testing.assert_allclose(seeds(x, ws, "split"), seeds(x, ws, "dot"), rtol=1e-4,
                                    atol=1e-4)
     with pytest.raises(ValueError, match="weight_grad"):
-        matmul(x, w, weight_grad="splitk")
+        matmul_for("splitk")
 
 
 @pytest.mark.parametrize("model,spec", [
-    ("nervenet", models.GNNSpec(prop_steps=2, message_passing="dense", layout="node")),
-    ("nervenet", models.GNNSpec(prop_steps=1, layout="node", value="gnn")),
-    ("treenet", models.GNNSpec(prop_steps=1, message_passing="dense")),
-    ("mlp", models.GNNSpec()),
+    ("nervenet", Spec(prop_steps=2, message_passing="dense", layout="node")),
+    ("nervenet", Spec(prop_steps=1, layout="node", value="gnn")),
+    ("treenet", Spec(prop_steps=1, message_passing="dense")),
+    ("mlp", Spec()),
 ])
 def test_split_weight_gradient_trains_the_same_network(model, spec):
     pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
-    net = models.make_network(model, pg, spec)
-    split = models.make_network(model, pg, spec._replace(weight_grad="split"))
+    net = make(model, pg, spec)
+    split = make(model, pg, spec._replace(weight_grad="split"))
     params = net.init(jax.random.PRNGKey(0))
     obs = jax.random.normal(jax.random.PRNGKey(2), (128, 4, pg.observation_size))  # 512 rows
 
@@ -326,32 +357,34 @@ def test_split_weight_gradient_trains_the_same_network(model, spec):
     ref, got = jax.grad(loss)(params, net), jax.grad(loss)(params, split)
     for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
         np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-4)
-    with pytest.raises(ValueError, match="weight gradient"):
-        models.make_network(model, pg, spec._replace(weight_grad="splitk"))
+    with pytest.raises(ValueError, match="weight-grad"):
+        make(model, pg, spec._replace(weight_grad="splitk"))
 
 
 def test_matmul_precision_names():
-    from nervenet_jax.models.layers import dot_precision
+    from nervenet_jax.models.kernels import precision_of
 
-    assert dot_precision("float32") == "highest"
+    assert precision_of("float32") == "highest"
     # a CPU computes every named precision in float32 (XLA:CPU rejects the bf16 splits)
-    assert dot_precision("bf16x3") == ("highest" if jax.default_backend() == "cpu"
-                                       else "BF16_BF16_F32_X3")
+    assert precision_of("bf16x3", "cpu") == "highest"
+    assert precision_of("bf16x3", "gpu") == "BF16_BF16_F32_X3"
     with pytest.raises(ValueError, match="matmul precision"):
-        dot_precision("tf32")
+        precision_of("tf32")
 
 
 def test_bad_model_settings():
     with pytest.raises(ValueError, match="unknown model"):
-        models.make_network("transformer", graph.pad(SIX))
+        make("transformer", graph.pad(SIX))
     with pytest.raises(ValueError, match="aggregation"):
-        models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(aggregation="median"))
+        make("nervenet", graph.pad(SIX), Spec(aggregation="median"))
     with pytest.raises(ValueError, match="star graph"):
-        models.make_network("treenet", graph.pad(SIX))
-    with pytest.raises(ValueError, match="typed matmul"):
-        models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(typed_matmul="loop"))
-    with pytest.raises(ValueError, match="matmul precision"):
-        models.make_network("nervenet", graph.pad(SIX), models.GNNSpec(matmul_precision="tf32"))
+        make("treenet", graph.pad(SIX))
+    with pytest.raises(ValueError, match="typed-matmul"):
+        make("nervenet", graph.pad(SIX), Spec(typed_matmul="loop"))
+    with pytest.raises(ValueError, match="matmul-precision"):
+        make("nervenet", graph.pad(SIX), Spec(matmul_precision="tf32"))
+    with pytest.raises(ValueError, match="hidden"):
+        make("nervenet", graph.pad(SIX), Spec(hidden=16))
 
 
 def test_gae_against_a_hand_computed_case():

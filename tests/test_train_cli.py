@@ -1,7 +1,6 @@
 """The one-program trainer, seeds under vmap, checkpoints and the CLI (tiny CPU configs)."""
 
 import argparse
-import dataclasses
 import json
 import re
 
@@ -14,19 +13,19 @@ from nervenet_jax import TrainConfig, checkpoint, make_train
 from nervenet_jax.cli import add_config_flags, config_from_args, main
 from nervenet_jax.train import Hyper
 
-TINY = TrainConfig(env="SnakeThree", model="nervenet", total_steps=3 * 8 * 16, num_envs=8,
+TINY = TrainConfig.from_flat(env="SnakeThree", model="nervenet", total_steps=3 * 8 * 16, num_envs=8,
                    unroll_length=16, num_minibatches=2, update_epochs=2, prop_steps=2,
                    profile="fast", max_episode_steps=20)
 # The programs that do not test resets restart episodes from a pool of start states: without
 # the reset's sampling and forward pass in the step, the program compiles faster on CPU.
-POOLED = dataclasses.replace(TINY, reset_pool=4)
+POOLED = TINY.replace(reset_pool=4)
 
 
 @pytest.fixture(scope="module")
 def vmapped(quick_jit):
     rows, snapshots = [], []
     # the first iteration fits the value function alone (value_warmup), the other two all
-    cfg = dataclasses.replace(POOLED, checkpoint_every=2, value_warmup=1)
+    cfg = POOLED.replace(checkpoint_every=2, value_warmup=1)
     train = make_train(cfg, lambda run, it, m: rows.append((run, it, m)),
                        on_params=lambda run, it, p, s, o: snapshots.append((run, it, p, s)))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
@@ -43,7 +42,7 @@ def test_calls_of_a_few_iterations_train_as_the_one_program(vmapped, quick_jit):
     from nervenet_jax.train import make_chunked
 
     state, metrics, _, _ = vmapped
-    cfg = dataclasses.replace(POOLED, checkpoint_every=2, value_warmup=1)
+    cfg = POOLED.replace(checkpoint_every=2, value_warmup=1)
     chunked = make_chunked(cfg, 2)
     assert list(chunked.firsts()) == [0, 2]
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
@@ -97,12 +96,12 @@ def test_value_warmup_holds_the_policy_and_its_schedules(vmapped):
     assert np.all(kl[:, 0] < 1e-6) and np.all(clip[:, 0] == 0)  # iteration 1: policy held
     assert np.all(kl[:, 1:] > 1e-6)  # then it moves
     # held KL coefficient and adaptive learning rate: nothing moved to adapt to
-    np.testing.assert_allclose(np.asarray(metrics["kl_coef"])[:, 0], TINY.kl_coef)
-    np.testing.assert_allclose(np.asarray(metrics["learning_rate"])[:, :2], TINY.learning_rate)
+    np.testing.assert_allclose(np.asarray(metrics["kl_coef"])[:, 0], TINY.ppo.kl_coef)
+    np.testing.assert_allclose(np.asarray(metrics["learning_rate"])[:, :2], TINY.ppo.learning_rate)
 
 
 def test_hold_policy_zeroes_all_but_the_value_function():
-    from nervenet_jax.train import hold_policy
+    from nervenet_jax.ppo.update import hold_policy
 
     tree = {"gnn": {"w": jnp.ones(3)}, "log_std": jnp.ones(2), "value": {"w": jnp.ones(4)}}
     held = hold_policy(tree, jnp.bool_(True))
@@ -115,10 +114,13 @@ def test_hold_policy_zeroes_all_but_the_value_function():
 def test_direction_decay_shrinks_only_the_tied_differences_after_each_step():
     """One PPO step with direction_decay D leaves every tied difference (1 - lr * D) times
     where it lands without decay, every other parameter where it lands; held in a warm-up."""
+    from nervenet_jax.factory import make_setup
+    from nervenet_jax.factory import optimizer as make_optimizer
     from nervenet_jax.ppo.losses import Batch
-    from nervenet_jax.train import TrainState, make_optimizer, make_setup, make_sgd
+    from nervenet_jax.ppo.update import make_sgd
+    from nervenet_jax.train import TrainState
 
-    cfg = dataclasses.replace(TINY, edge_direction="tied", num_envs=4, unroll_length=4,
+    cfg = TINY.replace(edge_direction="tied", num_envs=4, unroll_length=4,
                               num_minibatches=1, update_epochs=1)
     setup = make_setup(cfg)
     key = jax.random.PRNGKey(3)
@@ -134,7 +136,7 @@ def test_direction_decay_shrinks_only_the_tied_differences_after_each_step():
     lr = 0.05
     results = {}
     for decay, warmup in ((0.0, 0), (4.0, 0), (4.0, 1)):
-        c = dataclasses.replace(cfg, direction_decay=decay, value_warmup=warmup)
+        c = cfg.replace(direction_decay=decay, value_warmup=warmup)
         optimizer = make_optimizer(c)
         ts = TrainState(params, optimizer.init(params), None, None, key, jnp.float32(0.1),
                         jnp.float32(lr), jnp.int32(0))
@@ -163,7 +165,7 @@ def test_same_seed_same_result_other_seed_differs(vmapped):
 
 
 def test_learning_rate_sweep_by_vmap(quick_jit):
-    cfg = dataclasses.replace(POOLED, model="mlp", lr_schedule="constant", total_steps=128)
+    cfg = POOLED.replace(model="mlp", lr_schedule="constant", total_steps=128)
     train = make_train(cfg)
     base = Hyper.from_config(cfg)
     lrs = jnp.array([0.0, 1e-3])
@@ -176,14 +178,14 @@ def test_learning_rate_sweep_by_vmap(quick_jit):
 
 
 def test_treenet_trains_with_a_reset_pool_and_kind_pooled_statistics(quick_jit):
+    from nervenet_jax.factory import make_setup
     from nervenet_jax.graph import observation_groups
-    from nervenet_jax.train import make_setup
 
     # 20-step episodes in 48 steps per env: each env restarts twice, from the pool of 4 starts
-    cfg = dataclasses.replace(POOLED, model="treenet", total_steps=3 * 8 * 16, obs_norm="kind")
+    cfg = POOLED.replace(model="treenet", total_steps=3 * 8 * 16, obs_norm="kind")
     state, metrics = quick_jit(make_train(cfg))(jax.random.PRNGKey(0))
     assert np.all(np.isfinite(np.asarray(metrics["loss"])))
-    assert float(np.asarray(metrics["episodes"]).sum()) == 2 * cfg.num_envs
+    assert float(np.asarray(metrics["episodes"]).sum()) == 2 * cfg.run.num_envs
     setup = make_setup(cfg)
     groups = observation_groups(setup.graph, setup.padded.observation_size)
     mean, var = np.asarray(state.obs_stats.mean), np.asarray(state.obs_stats.var)
@@ -196,7 +198,7 @@ def test_treenet_trains_with_a_reset_pool_and_kind_pooled_statistics(quick_jit):
 
 
 def test_short_run_improves_the_return():
-    cfg = TrainConfig(env="SnakeThree", model="mlp", total_steps=40_000, num_envs=16,
+    cfg = TrainConfig.from_flat(env="SnakeThree", model="mlp", total_steps=40_000, num_envs=16,
                       unroll_length=64, num_minibatches=4, update_epochs=4, profile="fast",
                       max_episode_steps=1000)
     _, metrics = jax.jit(make_train(cfg))(jax.random.PRNGKey(0))
@@ -207,25 +209,32 @@ def test_short_run_improves_the_return():
 
 
 def test_invalid_configs_are_rejected_before_compiling():
-    for bad, msg in [(dict(total_steps=0), "total_steps"), (dict(num_envs=-1), "num_envs"),
-                     (dict(num_minibatches=3), "divisible"), (dict(model="gpt"), "model"),
-                     (dict(env="Ant"), "environment"), (dict(model="random"), "random"),
-                     (dict(lr_schedule="cosine"), "lr_schedule"),
-                     (dict(reset_pool=-1), "reset_pool"), (dict(obs_norm="node"), "obs_norm"),
-                     (dict(value_warmup=3), "value_warmup"), (dict(value_warmup=-1), "warmup"),
-                     (dict(matmul_precision="tf32"), "matmul_precision"),
-                     (dict(rk4_loop="unroll"), "rk4_loop"),
-                     (dict(model="mlp", typed_matmul="loop"), "typed_matmul"),
-                     (dict(direction_decay=1.0), "edge_direction"),
-                     (dict(edge_direction="tied", direction_decay=-1.0), "direction_decay"),
-                     (dict(directed_kinds=("rot",)), "needs edge_direction"),
+    for bad, msg in [(dict(total_steps=0), "--total-steps"), (dict(num_envs=-1), "--num-envs"),
+                     (dict(num_envs=0), "--num-envs"), (dict(unroll_length=0), "--unroll-length"),
+                     (dict(num_minibatches=3), "--num-minibatches.*divisible"),
+                     (dict(num_envs=3, num_minibatches=4, unroll_length=1), "divisible"),
+                     (dict(model="gpt"), "--model"), (dict(env="Ant"), "--env"),
+                     (dict(model="random"), "random"), (dict(gamma=0.0), "--gamma"),
+                     (dict(gamma=1.5), "--gamma"), (dict(learning_rate=float("nan")), "--learn"),
+                     (dict(lr_schedule="cosine"), "--lr-schedule"),
+                     (dict(reset_pool=-1), "--reset-pool"), (dict(obs_norm="node"), "--obs-norm"),
+                     (dict(value_warmup=3), "--value-warmup"),
+                     (dict(value_warmup=-1), "--value-warmup"),
+                     (dict(matmul_precision="tf32"), "--matmul-precision"),
+                     (dict(rk4_loop="unroll"), "--rk4-loop"),
+                     (dict(model="mlp", typed_matmul="loop"), "--typed-matmul"),
+                     (dict(direction_decay=1.0), "--edge-direction"),
+                     (dict(edge_direction="tied", direction_decay=-1.0), "--direction-decay"),
+                     (dict(directed_kinds=("rot",)), "needs --edge-direction"),
+                     (dict(seeds=(1, 1)), "--seeds"),
                      (dict(edge_direction="directed", directed_kinds=("body",)), "not node kinds")]:
         with pytest.raises(ValueError, match=msg):
-            make_train(dataclasses.replace(TINY, **bad))
-    spine = dataclasses.replace(TINY, edge_direction="directed", directed_kinds=("rot",))
+            make_train(TINY.replace(**bad))
+    spine = TINY.replace(edge_direction="directed", directed_kinds=("rot",))
     assert TrainConfig.from_dict(json.loads(json.dumps(spine.to_dict()))) == spine
     for n in (4, 5, 7):  # defaults are valid for any num_envs >= 4
-        TrainConfig(env="SnakeThree", model="nervenet", total_steps=1000, num_envs=n).validate()
+        TrainConfig.from_flat(env="SnakeThree", model="nervenet", total_steps=1000,
+                              num_envs=n).validate()
 
 
 def test_config_flags_parse_kind_lists():
@@ -233,8 +242,9 @@ def test_config_flags_parse_kind_lists():
     add_config_flags(parser)
     args = parser.parse_args(["--edge-direction", "directed",
                               "--directed-kinds", "body, bodyupdown"])
-    cfg = config_from_args(args, "cpu", dataclasses.replace(TINY, env="CentipedeFour"))
-    assert cfg.directed_kinds == ("body", "bodyupdown") and cfg.edge_direction == "directed"
+    cfg = config_from_args(args, "cpu", TINY.replace(env="CentipedeFour"))
+    assert cfg.network.directed_kinds == ("body", "bodyupdown")
+    assert cfg.network.edge_direction == "directed"
 
 
 def test_checkpoint_round_trip(vmapped, tmp_path):
@@ -306,7 +316,7 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
             "--checkpoint-every", "1", "--keep-snapshots", "--compile-cache", str(cache),
             "--no-progress"]
     assert main(args + ["--out", str(run)]) == 0
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "compiled the training program (a start and a call of 2 iterations)" in out
     # one call of both iterations: the checkpoint due after iteration 1 is saved after the call
     for s in (0, 1):
@@ -319,7 +329,8 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
     assert len(hits) >= 2
     capsys.readouterr()
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["config"]["env"] == "SnakeThree" and cfg["seeds"] == [0, 1]
+    assert cfg["config"]["env"]["name"] == "SnakeThree" and cfg["seeds"] == [0, 1]
+    assert cfg["target_steps"] == 256
     for s in (0, 1):
         lines = (run / f"seed{s}" / "metrics.jsonl").read_text().splitlines()
         rows = [json.loads(x) for x in lines]
@@ -337,7 +348,7 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
     # a run stopped early has no best/: finalize picks it from the seeds' checkpoints
     import shutil
 
-    from nervenet_jax.runner import finalize
+    from nervenet_jax.driver import finalize
 
     best = checkpoint.load(run / "best").meta["seed"]
     shutil.rmtree(run / "best")
@@ -350,7 +361,7 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
                  "1e-12", "--checkpoint-every", "1", "--keep-snapshots", "--out", str(more),
                  "--iterations-per-call", "0", "--compile-cache", str(cache),
                  "--no-progress"]) == 0
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "compiled the training program (the whole run as one program)" in out
     assert "resuming" in out and "settings changed from the checkpoint's: learning_rate" in out
     assert "-> 1e-12" in out and "value function" not in out
@@ -358,7 +369,7 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
     assert "learning rate restarted at 1e-12" in out and "KL coefficient 0." in out
     for s in (0, 1):
         before, after = checkpoint.load(run / f"seed{s}"), checkpoint.load(more / f"seed{s}")
-        assert after.meta["env_steps"] == 384 and after.config.total_steps == 128
+        assert after.meta["env_steps"] == 384 and after.config.run.total_steps == 128
         # 2 + 1 iterations of 1 epoch x 2 minibatches: the step count went on from 4 to 6
         counts = [int(x) for x in jax.tree_util.tree_leaves(after.optimizer.opt_state)
                   if np.ndim(x) == 0 and np.issubdtype(np.asarray(x).dtype, np.integer)]
@@ -373,15 +384,17 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
         for a, b in zip(jax.tree_util.tree_leaves(before.params),
                         jax.tree_util.tree_leaves(after.params)):
             np.testing.assert_allclose(a, b, atol=1e-6)
-    assert main(["train", "--resume", str(run), "--env", "SnakeFour", "--out",
-                 str(tmp_path / "x")]) == 2
+    assert main(["train", "--resume", str(run), "--env", "SnakeFour", "--total-steps", "128",
+                 "--out", str(tmp_path / "x")]) == 2
     assert "nervenet-jax transfer" in capsys.readouterr().err
 
 
 def test_checkpoint_keeps_the_optimiser_and_resume_picks_what_carries_over(tmp_path):
-    from nervenet_jax.ppo import init_stats
-    from nervenet_jax.runner import resume_start
-    from nervenet_jax.train import OptimizerState, make_optimizer, make_setup, stack_inits
+    from nervenet_jax.driver import resume_start
+    from nervenet_jax.factory import make_setup
+    from nervenet_jax.factory import optimizer as make_optimizer
+    from nervenet_jax.ppo import OptimizerState, init_stats
+    from nervenet_jax.train import stack_inits
 
     setup = make_setup(TINY)
     params = setup.network.init(jax.random.PRNGKey(0))
@@ -412,10 +425,10 @@ def test_checkpoint_keeps_the_optimiser_and_resume_picks_what_carries_over(tmp_p
     assert float(start.optimizer.lr) == pytest.approx(2.5e-5) and "adapted" in note
     assert float(start.optimizer.kl_coef) == pytest.approx(0.4)
     # a new learning rate or schedule restarts the rate; new KL settings restart the coefficient
-    start, note = resume_start(dataclasses.replace(TINY, lr_schedule="linear", kl_target=0.002),
+    start, note = resume_start(TINY.replace(lr_schedule="linear", kl_target=0.002),
                                new)
-    assert float(start.optimizer.lr) == pytest.approx(TINY.learning_rate)
-    assert float(start.optimizer.kl_coef) == pytest.approx(TINY.kl_coef) and "restarted" in note
+    assert float(start.optimizer.lr) == pytest.approx(TINY.ppo.learning_rate)
+    assert float(start.optimizer.kl_coef) == pytest.approx(TINY.ppo.kl_coef) and "restarted" in note
     assert jax.tree_util.tree_leaves(start.optimizer.opt_state)[0] is not None
     start, note = resume_start(TINY, old)
     assert start.optimizer is None and "afresh" in note
@@ -426,9 +439,9 @@ def test_checkpoint_keeps_the_optimiser_and_resume_picks_what_carries_over(tmp_p
 
 
 def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):
-    from nervenet_jax.train import make_setup
+    from nervenet_jax.factory import make_setup
 
-    cfg = dataclasses.replace(TINY, model="mlp")
+    cfg = TINY.replace(model="mlp")
     setup = make_setup(cfg)
     params = setup.network.init(jax.random.PRNGKey(0))
     from nervenet_jax.ppo import init_stats
@@ -442,12 +455,16 @@ def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv,message", [
-    (["train", "--total-steps", "0"], "total_steps must be positive"),
+    (["train", "--total-steps", "0"], "--total-steps must be positive"),
+    (["train", "--num-envs", "0"], "--num-envs must be positive"),
+    (["train", "--unroll-length", "0"], "--unroll-length must be positive"),
     (["train", "--env", "Nope"], "known environments"),
     (["train", "--env", "SnakeThree", "--checkpoint-every", "0", "--keep-snapshots"],
      "pass --checkpoint-every N"),
     (["train", "--num-envs", "6", "--unroll-length", "3", "--num-minibatches", "4"],
      "divisible"),
+    (["train", "--num-envs", "3", "--unroll-length", "1", "--num-minibatches", "4"],
+     "--num-minibatches"),
     (["evaluate", "/no/such/run"], "no checkpoint found"),
     (["graph", "/no/such.xml"], "neither a known environment"),
     (["evaluate", "random", "--env", "Nope"], "known environments"),
@@ -491,7 +508,7 @@ def test_scratch_runs_share_their_models_colour(root, tmp_path):
     from nervenet_jax.plotting import plot_finetune, run_style
 
     ft = root / "benchmarks" / "results" / "finetune"
-    tables = [ft / f"centipede_4_to_cp6_{m}.json" for m in ("nervenet", "mlp", "treenet")]
+    tables = [ft / f"centipede_4_to_cp6_{m}_3seeds.json" for m in ("nervenet", "mlp", "treenet")]
     runs = [ft / f"centipede_4_to_cp6_{m}_scratch" for m in ("mlp", "treenet")]
     assert plot_finetune(tables, tmp_path / "ft.png", runs).stat().st_size > 1000
     colours = {"model:mlp": "C5"}
@@ -557,8 +574,8 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     # the settings line: flags marked, the others from the checkpoint's last run
     own = checkpoint.load(ck / "seed1").config
     assert ("fine-tuning and from scratch SnakeFour: settings profile=fast*, num_envs=8*, "
-            f"unroll_length=16*, learning_rate={own.learning_rate}, "
-            f"lr_schedule={own.lr_schedule}, gae_lambda={own.gae_lambda}, "
+            f"unroll_length=16*, learning_rate={own.ppo.learning_rate}, "
+            f"lr_schedule={own.ppo.lr_schedule}, gae_lambda={own.ppo.gae_lambda}, "
             "value_warmup=0*") in err
     # iterations count from 1; on CPU the runs go one after another and each reports
     assert re.search(r"SnakeFour: iteration 2/2, run 4/4 \(seed 5 from scratch\), 256 steps, "
@@ -590,9 +607,9 @@ def test_cli_transfer_finetunes_seeds_against_scratch(root, tmp_path, capsys):
     assert not (tmp_path / "bad.png").exists()
     for seed in (1, 5):
         tuned = checkpoint.load(tmp_path / "finetune-SnakeFour-nervenet" / f"seed{seed}")
-        assert tuned.config.env == "SnakeFour" and tuned.config.num_envs == 8
-        assert tuned.config.reset_pool == 4  # a fine-tuning flag, not the checkpoint's 0
-        assert tuned.config.profile == "fast"  # the shipped agents were last trained faithful
+        assert tuned.config.env.name == "SnakeFour" and tuned.config.run.num_envs == 8
+        assert tuned.config.perf.reset_pool == 4  # a fine-tuning flag, not the checkpoint's 0
+        assert tuned.config.env.profile == "fast"  # the shipped agents were last trained faithful
         assert tuned.meta["seed"] == seed and tuned.meta["source"] == "SnakeThree"
     with pytest.raises(SystemExit) as err:  # the network's shape is not a fine-tuning flag
         main(argv[:-1] + ["--finetune-hidden", "32"])
@@ -611,24 +628,39 @@ def test_transfer_sources_default_to_the_best_checkpoint(root):
 
 
 def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
+    """Every shipped folder: its config matches its place, its seeds are named by training
+    seed, its default seed (seeds.json) is the best own-body reward of the committed record and
+    is what the folder resolves to, and it is listed in checkpoints/README.md."""
     shipped = root / "checkpoints"
-    files = sorted(shipped.glob("*/*/*/checkpoint.npz"))
-    variants = sorted(shipped.glob("variants/*/*/*/*/checkpoint.npz"))
     listing = (shipped / "README.md").read_text()
+    own = {}
+    for family in ("centipede", "snake"):
+        cells = json.loads((root / "benchmarks" / "results" /
+                            f"zero_shot_{family}.json").read_text())["cells"]
+        for key, cell in cells.items():
+            column, src, dst, seed, episodes = key.split("|")
+            if src == dst and episodes == "100" and cell.get("checkpoint"):
+                own[cell["checkpoint"]] = cell["reward_mean"]
+    folders = sorted({f.parent.parent for f in shipped.glob("*/*/seed*/checkpoint.npz")})
     found = set()
-    for f in files + variants:
-        meta = checkpoint.read_meta(f)
-        model, env = f.parts[-4], f.parts[-3]
-        assert (meta["config"]["model"], meta["config"]["env"]) == (model, env), f
-        assert meta["config"]["profile"] in ("fast", "faithful"), f
-        if f.parent.name.startswith("seed"):  # named by training seed, as `transfer` labels it
+    for folder in folders:
+        model, env = folder.parts[-2], folder.parts[-1]
+        rel = folder.relative_to(shipped).as_posix()
+        assert f"`{rel}`" in listing or f"`{rel}/" in listing, f"{rel} is not in the listing"
+        seeds = json.loads((folder / checkpoint.SEEDS_FILE).read_text())
+        for f in sorted(folder.glob("seed*/checkpoint.npz")):
+            meta = checkpoint.read_meta(f)
+            cfg = TrainConfig.from_dict(meta["config"])
+            assert (cfg.network.model, cfg.env.name) == (model.split("-")[0], env), f
             assert f.parent.name == f"seed{meta['seed']}", f
-        folder = f.parent.parent.relative_to(shipped).as_posix()
-        assert f"`{folder}/" in listing, f"{folder} is not in checkpoints/README.md"
-        if f in files:
-            found.add((model, env))
-    assert variants, "the variant checkpoints of docs/results.md are missing"
-    for model in ("nervenet", "mlp", "treenet"):  # issue 5: every pre-training job shipped
+            path = f.relative_to(root).as_posix()
+            if path in own:
+                assert seeds["own_body_reward"][str(meta["seed"])] == round(own[path], 1)
+        best = max(seeds["own_body_reward"], key=lambda k: seeds["own_body_reward"][k])
+        assert seeds["default"] == int(best)
+        assert checkpoint.resolve(folder).parent.name == f"seed{best}"
+        found.add((model, env))
+    for model in ("nervenet", "mlp", "treenet"):
         assert {(model, e) for e in ("CentipedeFour", "CentipedeSix", "SnakeThree",
                                       "SnakeFour")} <= found
     ck = root / "checkpoints" / "nervenet" / "CentipedeSix"
@@ -637,6 +669,22 @@ def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["env"] == "CentipedeEight" and res["episodes"] == 2
     assert np.isfinite(res["reward_mean"]) and 1 <= res["length_mean"] <= 10
+
+
+def test_a_format_1_checkpoint_loads_and_a_saved_one_is_format_2(root, tmp_path):
+    """Shipped checkpoints are format 1 (a flat config); what this version writes is format 2
+    (the config in blocks); both load to the same network and config."""
+    old = root / "checkpoints" / "nervenet" / "SnakeThree" / "seed4"
+    meta = checkpoint.read_meta(old / checkpoint.FILENAME)
+    assert meta["format"] == 1 and "prop_steps" in meta["config"]
+    ck = checkpoint.load(old)
+    new = checkpoint.save(tmp_path, ck.config, ck.params, ck.obs_stats, seed=4)
+    again = checkpoint.load(new)
+    assert checkpoint.read_meta(new)["format"] == 2 and again.config == ck.config
+    assert checkpoint.read_meta(new)["config"]["network"]["prop_steps"] == 2
+    for a, b in zip(jax.tree_util.tree_leaves(ck.params), jax.tree_util.tree_leaves(again.params),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_plot_reads_gzipped_metrics(tmp_path):

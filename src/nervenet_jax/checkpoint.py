@@ -4,8 +4,10 @@ A checkpoint is a single ``checkpoint.npz`` (NumPy arrays by pytree path plus a 
 entry), written to a temporary file and renamed into place, so an interrupted run never leaves
 a half-written checkpoint. Loading rebuilds the network from the stored config and fills it.
 Checkpoints written by training also hold the optimiser's state (Adam's moments, the adapted
-learning rate and KL coefficient), so that a resumed run goes on where it stopped; older ones
-without it still load (``Checkpoint.optimizer`` is then None).
+learning rate and KL coefficient), so that a resumed run goes on where it stopped; those
+without it still load (``Checkpoint.optimizer`` is then None). Format 2 stores the config in
+its blocks; format 1 (a flat config) still loads. The network template comes from the C MuJoCo
+model's graph: loading builds no MJX env and no trainer.
 """
 
 from __future__ import annotations
@@ -23,11 +25,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from nervenet_jax.ppo import RunningStats
-from nervenet_jax.train import OptimizerState, TrainConfig, make_optimizer, make_setup
+from nervenet_jax import factory
+from nervenet_jax import graph as graph_lib
+from nervenet_jax.config import TrainConfig
+from nervenet_jax.ppo import OptimizerState, RunningStats
 
 FILENAME = "checkpoint.npz"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_FORMATS = (1, 2)
+# A folder of seeds may name its default seed (the best own-body evaluation) in this file.
+SEEDS_FILE = "seeds.json"
 OPTIMIZER_PREFIX = "optimizer"
 
 
@@ -107,6 +114,10 @@ def resolve(path: str | os.PathLike) -> Path:
         if candidate.is_file():
             return candidate
     seeds = sorted(p.glob(f"seed*/{FILENAME}"))
+    if (p / SEEDS_FILE).is_file():  # a shipped folder: its named default seed
+        default = p / f"seed{json.loads((p / SEEDS_FILE).read_text())['default']}" / FILENAME
+        if default.is_file():
+            return default
     if seeds:  # a folder of seeds without best/: the seed with the best training return
         return max(seeds, key=_final_return)
     raise ValueError(f"no checkpoint found at {path} (expected {FILENAME} in it, or a run "
@@ -136,18 +147,19 @@ def load(path: str | os.PathLike) -> Checkpoint:
         meta = json.loads(str(arrays.pop("meta")))
     except Exception as err:
         raise ValueError(f"{file} is not a readable nervenet-jax checkpoint: {err}") from None
-    if meta.get("format") != FORMAT_VERSION:
+    if meta.get("format") not in READABLE_FORMATS:
         raise ValueError(f"{file}: checkpoint format {meta.get('format')} is not supported "
-                         f"(this version reads format {FORMAT_VERSION})")
+                         f"(this version reads formats {list(READABLE_FORMATS)}); upgrade "
+                         "nervenet-jax")
     config = TrainConfig.from_dict(meta["config"])
-    setup = make_setup(config)
-    template = setup.network.init(jax.random.PRNGKey(0))
+    graph = factory.agent_graph(config.env.name, config.network.model)
+    template = factory.network(config, graph_lib.pad(graph)).init(jax.random.PRNGKey(0))
     params = _fill(template, "params", arrays, file)
     stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
                             for k in RunningStats._fields})
     optimizer = None
     if any(map(_is_optimizer_key, arrays)):
-        opt_template = OptimizerState(make_optimizer(config).init(template), jnp.float32(0),
+        opt_template = OptimizerState(factory.optimizer(config).init(template), jnp.float32(0),
                                       jnp.float32(0))
         optimizer = OptimizerState(**_fill(opt_template._asdict(), OPTIMIZER_PREFIX, arrays, file))
     return Checkpoint(config, params, stats, meta, optimizer)

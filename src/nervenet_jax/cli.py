@@ -3,17 +3,24 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import os
 import sys
 import time
-import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from nervenet_jax.train import TrainConfig
+from nervenet_jax import driver
+from nervenet_jax.config import TrainConfig
+from nervenet_jax.flags import (
+    add_config_flags,
+    changed_settings,
+    given_settings,
+    number,
+)
+from nervenet_jax.flags import (
+    config_from_args as _config_over,
+)
 from nervenet_jax.transfer import FINETUNE_FIELDS
 
 
@@ -25,119 +32,77 @@ class UsageError(ValueError):
 def default_config(backend: str) -> TrainConfig:
     """The embedded default run: NerveNet on CentipedeFour, sized to the backend."""
     if backend == "gpu":
-        # The recipe of the H100 run in docs/results.md (training return 3,500 in 9.6M steps).
-        return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=10_000_000,
-                           num_envs=1024, unroll_length=16, num_minibatches=8,
-                           update_epochs=4, profile="fast", prop_steps=2, checkpoint_every=25)
-    return TrainConfig(env="CentipedeFour", model="nervenet", total_steps=300_000, num_envs=16,
-                       unroll_length=64, num_minibatches=4, update_epochs=4, profile="fast",
-                       prop_steps=2)
-
-
-# -- argument plumbing -------------------------------------------------------------------------
-def _number(text: str) -> int:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if value != int(value):
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}")
-    return int(value)
-
-
-def _int_tuple(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers: {text!r}") from None
-
-
-def _str_tuple(text: str) -> tuple[str, ...]:
-    return tuple(x.strip() for x in text.split(",") if x.strip())
-
-
-def add_config_flags(parser: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per ``TrainConfig`` field (default: the embedded default's value)."""
-    hints = typing.get_type_hints(TrainConfig)
-    group = parser.add_argument_group("training configuration (TrainConfig fields)")
-    for f in dataclasses.fields(TrainConfig):
-        flag = "--" + f.name.replace("_", "-")
-        hint = hints[f.name]
-        if hint is bool:
-            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                               default=None)
-        elif hint is int:
-            group.add_argument(flag, dest=f.name, type=_number, default=None, metavar="N")
-        elif hint is float:
-            group.add_argument(flag, dest=f.name, type=float, default=None, metavar="X")
-        elif hint == tuple[int, ...]:
-            group.add_argument(flag, dest=f.name, type=_int_tuple, default=None,
-                               metavar="A,B")
-        elif hint == tuple[str, ...]:
-            group.add_argument(flag, dest=f.name, type=_str_tuple, default=None,
-                               metavar="A,B")
-        else:
-            group.add_argument(flag, dest=f.name, default=None, metavar="NAME")
+        # The recipe of the shipped CentipedeFour agents (docs/results.md).
+        return TrainConfig.from_flat(env="CentipedeFour", model="nervenet",
+                                     total_steps=10_000_000, num_envs=1024, unroll_length=16,
+                                     num_minibatches=8, update_epochs=4, profile="fast",
+                                     prop_steps=2, checkpoint_every=25)
+    return TrainConfig.from_flat(env="CentipedeFour", model="nervenet", total_steps=300_000,
+                                 num_envs=16, unroll_length=64, num_minibatches=4,
+                                 update_epochs=4, profile="fast", prop_steps=2,
+                                 checkpoint_every=10)
 
 
 def config_from_args(args: argparse.Namespace, backend: str,
                      base: TrainConfig | None = None) -> TrainConfig:
     """The config of the flags given, over ``base`` (default: the embedded one for backend)."""
-    base = base or default_config(backend)
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
-             if getattr(args, f.name, None) is not None}
-    if "env" in given and "model" not in given:
-        given.setdefault("model", base.model)
-    cfg = dataclasses.replace(base, **given)
-    cfg.validate()
-    return cfg
-
-
-def _seeds(text: str) -> list[int]:
-    try:
-        seeds = [int(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise UsageError(f"--seeds takes comma-separated integers, got {text!r}") from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise UsageError(f"--seeds needs distinct integers, got {text!r}")
-    return seeds
-
-
-def _changed_settings(old: TrainConfig, new: TrainConfig) -> dict[str, tuple[Any, Any]]:
-    """``name -> (old, new)`` for each setting a resumed run changes (its step budget aside)."""
-    a, b = old.to_dict(), new.to_dict()
-    return {k: (a.get(k), b[k]) for k in b if k != "total_steps" and a.get(k) != b[k]}
+    return _config_over(args, base or default_config(backend))
 
 
 # -- commands ----------------------------------------------------------------------------------
+def _resume_plan(args: argparse.Namespace, backend: str) -> tuple[TrainConfig, dict, int]:
+    """The config, checkpoints and target steps of ``train --resume RUN``.
+
+    Without ``--total-steps`` the run goes on to the steps it was started for (its
+    ``config.json``: a killed run finishes); with it, that many more steps per seed.
+    """
+    from nervenet_jax.driver import load_resume, resume_start
+
+    run = Path(args.resume)
+    wanted = list(args.seeds) if args.seeds else None
+    resume = load_resume(run, wanted)
+    old = next(iter(resume.values())).config
+    cfg = config_from_args(args, backend, base=old).replace(seeds=tuple(resume))
+    done = {s: int(ck.meta.get("env_steps") or 0) for s, ck in resume.items()}
+    target = max(done.values()) + cfg.run.total_steps
+    if args.total_steps is None:
+        planned = run / "config.json"
+        meta = json.loads(planned.read_text()) if planned.is_file() else {}
+        target = int(meta.get("target_steps") or target)
+        left = target - min(done.values())
+        if left <= 0:
+            raise ValueError(f"{run} already reached its {target} steps per seed; pass "
+                             "--total-steps N to train N more")
+        cfg = cfg.replace(total_steps=left)
+    print(f"resuming {run}: env steps done per seed {done}, on to {target}", file=sys.stderr)
+    changed = changed_settings(old, cfg)
+    if changed:
+        print("  settings changed from the checkpoint's: "
+              + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in changed.items())
+              + (" (the value function was trained under the old discount/reward scale)"
+                 if {"gamma", "reward_scale"} & changed.keys() else ""), file=sys.stderr)
+    for s, ck in resume.items():
+        print(f"  seed {s}: {resume_start(cfg, ck)[1]}", file=sys.stderr)
+    return cfg, resume, target
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import jax
 
-    from nervenet_jax.runner import load_resume, resume_start, run_training
+    from nervenet_jax.driver import run_training
 
     backend = jax.default_backend()
-    resume = None
+    resume, target = None, None
     if args.resume:
-        resume = load_resume(args.resume, _seeds(args.seeds) if args.seeds else None)
-        cfg = config_from_args(args, backend, base=next(iter(resume.values())).config)
-        seeds = list(resume)
-        done = {s: ck.meta.get("env_steps") for s, ck in resume.items()}
-        print(f"resuming {args.resume}: env steps done per seed {done}")
-        changed = _changed_settings(next(iter(resume.values())).config, cfg)
-        if changed:
-            print("  settings changed from the checkpoint's: "
-                  + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in changed.items())
-                  + (" (the value function was trained under the old discount/reward scale)"
-                     if {"gamma", "reward_scale"} & changed.keys() else ""))
-        for s, ck in resume.items():
-            print(f"  seed {s}: {resume_start(cfg, ck)[1]}")
+        cfg, resume, target = _resume_plan(args, backend)
     else:
         cfg = config_from_args(args, backend)
-        seeds = _seeds(args.seeds or "0")
-    if args.keep_snapshots and not cfg.checkpoint_every:
+    seeds = list(cfg.run.seeds)
+    if args.keep_snapshots and not cfg.run.checkpoint_every:
         raise ValueError("--keep-snapshots keeps the periodic checkpoints: pass "
                          "--checkpoint-every N as well")
-    out = Path(args.out or f"runs/{cfg.env}-{cfg.model}-{time.strftime('%Y%m%d-%H%M%S')}")
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    out = Path(args.out or args.resume or f"runs/{cfg.env.name}-{cfg.network.model}-{stamp}")
     print(f"nervenet-jax train on {jax.devices()[0].device_kind} ({backend}), seeds {seeds}")
     print(json.dumps(cfg.to_dict(), indent=None))
     print(f"{cfg.num_iterations} iterations of {cfg.steps_per_iteration} env steps per seed; "
@@ -155,20 +120,20 @@ def cmd_train(args: argparse.Namespace) -> int:
         elif row["iteration"] % max(1, cfg.num_iterations // 20) == 0:
             print(f"seed {seed} iter {row['iteration']} steps {int(row['env_steps'])} "
                   f"return {latest.get(seed, float('nan')):.1f} (latest episodes) "
-                  f"steps/s {row['steps_per_s']:.0f}",
-                  flush=True)
+                  f"steps/s {row['steps_per_s']:.0f}", file=sys.stderr, flush=True)
 
     calls = _iterations_per_call(args)
-    cache = use_compile_cache(args.compile_cache)
+    cache = driver.use_compile_cache(args.compile_cache)
 
     def on_compiled(seconds: float) -> None:
         shape = (f"a start and a call of {min(calls, cfg.num_iterations)} iterations" if calls
                  else "the whole run as one program")
         print(f"compiled the training program ({shape}) in {seconds:.1f} s"
-              + (f"; compile cache {cache}" if cache else ""), flush=True)
+              + (f"; compile cache {cache}" if cache else ""), file=sys.stderr, flush=True)
 
-    result = run_training(cfg, seeds, out, on_row, on_compiled, resume=resume,
-                          keep_snapshots=args.keep_snapshots, iterations_per_call=calls)
+    result = run_training(cfg, out, on_row, on_compiled, resume=resume,
+                          keep_snapshots=args.keep_snapshots, iterations_per_call=calls,
+                          target_steps=target)
     if bar is not None:
         bar.close()
     finals = {s: round(v["final_return"], 2) for s, v in result["seeds"].items()}
@@ -189,34 +154,15 @@ def _iterations_per_call(args: argparse.Namespace) -> int:
 def add_calls_flags(p: Any) -> None:
     """``--iterations-per-call`` and ``--compile-cache`` on parser or argument group ``p``, for
     the commands that train."""
-    p.add_argument("--iterations-per-call", type=_number, default=10, metavar="N",
+    p.add_argument("--iterations-per-call", type=number, default=10, metavar="N",
                    help="run training as calls of N iterations that return their metrics (the "
                    "compile cache can keep them; metrics and periodic checkpoints are written "
                    "after each call); 0: the whole run as one program that reports every "
                    "iteration by host callbacks, which no cache keeps (default 10)")
-    p.add_argument("--compile-cache", default=default_compile_cache(), metavar="DIR",
+    p.add_argument("--compile-cache", default=driver.default_compile_cache(), metavar="DIR",
                    help="JAX's persistent compilation cache: a second run of the same settings "
                    "loads its programs instead of compiling them ('none': JAX's own setting; "
                    "default $NERVENET_JAX_COMPILE_CACHE or ~/.cache/nervenet-jax/xla)")
-
-
-def default_compile_cache() -> str:
-    """Where ``train`` keeps compiled programs: $NERVENET_JAX_COMPILE_CACHE, else
-    ~/.cache/nervenet-jax/xla."""
-    return os.environ.get("NERVENET_JAX_COMPILE_CACHE",
-                          str(Path.home() / ".cache" / "nervenet-jax" / "xla"))
-
-
-def use_compile_cache(path: str) -> str | None:
-    """Point JAX's persistent compilation cache at ``path`` ('none': leave JAX's setting, e.g.
-    $JAX_COMPILATION_CACHE_DIR, as it is); returns the folder in use. JAX opens the cache once
-    per process: the first folder a process compiles with stays its folder."""
-    import jax
-
-    if path.lower() != "none":
-        Path(path).expanduser().mkdir(parents=True, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", str(Path(path).expanduser()))
-    return jax.config.jax_compilation_cache_dir
 
 
 def _progress(total: int, disabled: bool):
@@ -344,27 +290,35 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def _render_bench(args: argparse.Namespace) -> int:
     """``bench --render RECORDS``: the records' table into ``--doc``, their plot to ``--plot``."""
-    from nervenet_jax import bench
+    from nervenet_jax import records
 
-    n = bench.render_folder(args.render, args.doc, args.plot or None)
+    n = records.render_folder(args.render, args.doc, args.plot or None)
     print(f"rendered {n} records into {args.doc}" + (f" and {args.plot}" if args.plot else ""))
     return 0
 
 
 def _seeds_arg(text: str | None) -> str | list[int] | None:
-    """``--seeds``: None, 'all', or a list of seed numbers."""
-    return text if text in (None, "all") else _seeds(text)
+    """``--seeds``: None, 'all', or a list of distinct seed numbers."""
+    if text in (None, "all"):
+        return text
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise UsageError(f"--seeds takes 'all' or comma-separated integers, got {text!r}"
+                         ) from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise UsageError(f"--seeds needs distinct integers, got {text!r}")
+    return seeds
 
 
 def cmd_transfer(args: argparse.Namespace) -> int:
     from nervenet_jax import transfer
 
     targets = [t for t in args.to.split(",") if t]
-    overrides = {f: getattr(args, f"ft_{f}") for f in transfer.FINETUNE_FIELDS
-                 if getattr(args, f"ft_{f}", None) is not None}
+    overrides = given_settings(args, "ft_")
     calls = _iterations_per_call(args)
     if args.finetune_steps > 0:
-        use_compile_cache(args.compile_cache)
+        driver.use_compile_cache(args.compile_cache)
     table = transfer.run(args.source, targets, models=args.models, episodes=args.episodes,
                          finetune_steps=args.finetune_steps, out=args.out, seed=args.seed,
                          profile=args.profile, max_steps=args.max_steps, backend=args.backend,
@@ -388,12 +342,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train with PPO (no flags: the embedded default)")
-    t.add_argument("--seeds", help="comma-separated seeds, trained at once by vmap (default 0, "
-                   "or with --resume every seed of that run)")
     t.add_argument("--out", help="run directory (default runs/ENV-MODEL-TIME)")
     t.add_argument("--resume", metavar="RUN_DIR", help="continue the seeds of this run from their "
-                   "checkpoints for --total-steps more steps (its config unless flags override), "
-                   "with the optimiser's state where the checkpoints hold it")
+                   "latest checkpoints, in place unless --out is given: on to the steps it was "
+                   "started for, or --total-steps more (its config unless flags override)")
     t.add_argument("--keep-snapshots", action="store_true", help="keep every periodic "
                    "checkpoint as seed<k>/snapshots/step<env steps>/, not only the latest "
                    "(needs --checkpoint-every)")
@@ -405,12 +357,12 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="evaluate a checkpoint (or 'random') on an env")
     e.add_argument("checkpoint", help="run directory, checkpoint directory or file, or 'random'")
     e.add_argument("--env", help="environment (default: the one it was trained on)")
-    e.add_argument("--episodes", type=_number, default=100)
+    e.add_argument("--episodes", type=number, default=100)
     e.add_argument("--deterministic", action="store_true", help="act with the policy mean")
     e.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")
     e.add_argument("--profile", choices=["faithful", "fast"], help="physics (default: faithful, as "
                    "the paper measured; pass fast for the training profile)")
-    e.add_argument("--max-steps", type=_number, default=1000, help="episode time limit")
+    e.add_argument("--max-steps", type=number, default=1000, help="episode time limit")
     e.add_argument("--seed", type=int, default=0)
     add_backend_flag(e)
     e.add_argument("--json", action="store_true", help="print one JSON object")
@@ -421,10 +373,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--to", required=True, help="comma-separated target environments")
     tr.add_argument("--models", default=None, help="transfer schemes: for MLP checkpoints "
                     "mlpaa,mlpp (default both); ignored for NerveNet/TreeNet")
-    tr.add_argument("--episodes", type=_number, default=100)
-    tr.add_argument("--finetune-steps", type=_number, default=0)
+    tr.add_argument("--episodes", type=number, default=100)
+    tr.add_argument("--finetune-steps", type=number, default=0)
     tr.add_argument("--profile", choices=["faithful", "fast"], default="faithful")
-    tr.add_argument("--max-steps", type=_number, default=1000)
+    tr.add_argument("--max-steps", type=number, default=1000)
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--seeds", default=None, help="pre-trained seeds of the run directory to "
                     "transfer: 'all' or comma-separated seed numbers (default: its best "
@@ -436,11 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_calls_flags(ft)
     ft.add_argument("--scratch", action="store_true", help="also train from scratch with the "
                     "same settings (the baseline curve)")
-    hints = typing.get_type_hints(TrainConfig)
-    for name in FINETUNE_FIELDS:
-        kind = {int: _number, float: float}.get(hints[name], str)
-        ft.add_argument("--finetune-" + name.replace("_", "-"), dest=f"ft_{name}", type=kind,
-                        default=None)
+    add_config_flags(tr, FINETUNE_FIELDS, prefix="finetune-", dest_prefix="ft_")
     tr.set_defaults(fn=cmd_transfer)
 
     pl = sub.add_parser("plot", help="learning curves of runs (mean and spread over seeds), or "

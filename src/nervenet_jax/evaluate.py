@@ -8,13 +8,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from nervenet_jax import envs, models
+from nervenet_jax import envs, factory, models
 from nervenet_jax import graph as graph_lib
 from nervenet_jax.checkpoint import Checkpoint
 from nervenet_jax.envs import host
 from nervenet_jax.models import Network
 from nervenet_jax.ppo import RunningStats, normalize
-from nervenet_jax.train import make_setup
 
 
 class Policy(NamedTuple):
@@ -32,7 +31,7 @@ def random_policy(env_name: str, profile: str = "faithful", max_steps: int = 100
     """The uniform-random baseline on ``env_name``."""
     env = envs.make(env_name, profile=profile, max_steps=max_steps)
     padded = graph_lib.pad(env.graph)
-    net = models.make_network("random", padded)
+    net = models.make_network("random", padded, None)
     return Policy(env, net, net.init(jax.random.PRNGKey(0)), None, 5.0, "random")
 
 
@@ -43,29 +42,31 @@ def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | No
     NerveNet and TreeNet reuse their weights on any agent of the family (new nodes reuse the
     weights of their kind); an MLP on another agent needs ``transfer='mlpaa'`` or ``'mlpp'``.
     """
-    cfg = ckpt.config
-    env_name = env_name or cfg.env
-    profile = profile or cfg.profile
-    src = make_setup(cfg)
+    cfg, model = ckpt.config, ckpt.config.network.model
+    own = cfg.env.name
+    env_name = env_name or own
+    profile = profile or cfg.env.profile
+    src_graph = factory.agent_graph(own, model)
+    src_padded = graph_lib.pad(src_graph)
     env = envs.make(env_name, profile=profile, max_steps=max_steps)
-    if env_name == cfg.env:
-        return Policy(env, src.network, ckpt.params, ckpt.obs_stats, cfg.obs_clip, cfg.model)
-    if envs.family(env_name).replace("Cp", "") != envs.family(cfg.env).replace("Cp", ""):
-        raise ValueError(f"a {cfg.env} checkpoint cannot drive {env_name}: transfer works "
+    clip = cfg.network.obs_clip
+    if env_name == own:
+        return Policy(env, factory.network(cfg, src_padded), ckpt.params, ckpt.obs_stats, clip,
+                      model)
+    if envs.family(env_name).replace("Cp", "") != envs.family(own).replace("Cp", ""):
+        raise ValueError(f"a {own} checkpoint cannot drive {env_name}: transfer works "
                          "within one family of agents (Centipede/CpCentipede, or Snake)")
-    if cfg.model == "mlp" and transfer is None:
-        raise ValueError(f"an MLP checkpoint trained on {cfg.env} cannot run {env_name} as it is "
+    if model == "mlp" and transfer is None:
+        raise ValueError(f"an MLP checkpoint trained on {own} cannot run {env_name} as it is "
                          "(different observation and action sizes): pass --transfer mlpaa or "
                          "--transfer mlpp")
-    dst_graph = graph_lib.from_mjcf(env.mj_model, env.obs_spec, star=cfg.model == "treenet",
-                                    name=env_name)
-    padded = graph_lib.pad(dst_graph, kinds=src.padded.kinds)
-    net = models.make_network(cfg.model, padded, cfg.gnn_spec(), cfg.mlp_hidden)
+    dst_graph = factory.agent_graph(env_name, model)
+    net = factory.network(cfg, graph_lib.pad(dst_graph, kinds=src_padded.kinds))
     template = net.init(jax.random.PRNGKey(1))
-    params = models.transfer_params(cfg.model, ckpt.params, template, src.graph, dst_graph,
+    params = models.transfer_params(model, ckpt.params, template, src_graph, dst_graph,
                                     transfer or "mlpaa")
-    stats = transfer_obs_stats(ckpt.obs_stats, src.graph, dst_graph)
-    return Policy(env, net, params, stats, cfg.obs_clip, cfg.model)
+    stats = transfer_obs_stats(ckpt.obs_stats, src_graph, dst_graph)
+    return Policy(env, net, params, stats, clip, model)
 
 
 def transfer_obs_stats(stats: RunningStats, src: graph_lib.AgentGraph,

@@ -217,12 +217,14 @@ def _draw_finetune(ax, tables: list[str | Path], colours: dict[str, str]) -> int
 
 
 def _run_config(run: str | Path) -> dict | None:
-    """A run folder's ``config.json`` (its env and model), or None where it has none."""
+    """A run folder's ``config.json`` settings by flag name, or None where it has none."""
     path = Path(run) / "config.json"
     if not path.is_file():
         return None
+    from nervenet_jax.config import TrainConfig
+
     data = json.loads(path.read_text())
-    return data.get("config", data)
+    return TrainConfig.from_dict(data.get("config", data)).flat()
 
 
 def run_style(run: str | Path, colours: dict[str, str]) -> tuple[str, str, bool]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -14,18 +13,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from nervenet_jax import checkpoint, evaluate
+from nervenet_jax import checkpoint, driver, evaluate, factory
+from nervenet_jax.config import TrainConfig
 from nervenet_jax.ppo import init_stats
-from nervenet_jax.train import (
-    Hyper,
-    TrainConfig,
-    compile_in_calls,
-    make_setup,
-    make_train,
-    over_runs,
-    runs_batching,
-    stack_inits,
-)
+from nervenet_jax.train import Hyper, runs_batching, stack_inits
 
 
 def zero_shot(ckpt: checkpoint.Checkpoint, target: str, scheme: str | None, episodes: int,
@@ -73,16 +64,16 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     if bad:
         raise ValueError(f"fine-tuning cannot change {bad} (the network comes from the "
                          f"checkpoint); allowed: {list(FINETUNE_FIELDS)}")
-    net_cfgs = {json.dumps(dataclasses.replace(c.config, total_steps=0, env="").to_dict(),
+    net_cfgs = {json.dumps(c.config.replace(total_steps=1, env=target, seeds=(0,)).to_dict(),
                            sort_keys=True) for c in ckpts}
     if len(net_cfgs) > 1:
         raise ValueError("the checkpoints were trained with different configs; fine-tune "
                          "seeds of one run together, or each checkpoint on its own")
-    cfg = dataclasses.replace(ckpts[0].config, env=target, total_steps=steps,
-                              **(overrides or {}))
-    policies = [evaluate.policy_for(c, target, scheme, cfg.profile, cfg.max_episode_steps)
-                for c in ckpts]
-    setup = make_setup(cfg)
+    cfg = ckpts[0].config.replace(env=target, total_steps=steps, seeds=tuple(labels),
+                                  **(overrides or {})).validate()
+    policies = [evaluate.policy_for(c, target, scheme, cfg.env.profile,
+                                    cfg.env.max_episode_steps) for c in ckpts]
+    setup = factory.make_setup(cfg)
     n = len(ckpts)
     runs = 2 * n if scratch else n  # the from-scratch runs ride in the same vmapped program
     rows: dict[int, list[dict]] = {k: [] for k in range(runs)}
@@ -132,11 +123,8 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
                    init_stats(setup.padded.observation_size)) for k in range(n)]
         keys = jnp.concatenate([keys, keys])
     args = (keys, Hyper.per_run(cfg, runs), stack_inits(inits))
-    if iterations_per_call:
-        state = compile_in_calls(cfg, iterations_per_call, args, on_metrics, None, setup,
-                                 batching)()
-    else:
-        state, _ = jax.jit(over_runs(make_train(cfg, on_metrics, setup), batching))(*args)
+    state = driver.compile_runs(cfg, args, on_metrics, None, setup, iterations_per_call,
+                                batching).go()
     jax.block_until_ready(state.params)
     result = _curves(rows, labels, "")
     if scratch:
@@ -147,7 +135,8 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
             folder = out if n == 1 else out / f"seed{label}"
             params = jax.tree_util.tree_map(lambda x, k=k: x[k], state.params)
             stats = jax.tree_util.tree_map(lambda x, k=k: x[k], state.obs_stats)
-            checkpoint.save(folder, cfg, params, stats, graph=graph, source=ckpts[k].config.env,
+            checkpoint.save(folder, cfg, params, stats, graph=graph,
+                            source=ckpts[k].config.env.name,
                             seed=label, final_return=result["curves"][k][-1][1])
             (folder / "metrics.jsonl").write_text(
                 "".join(json.dumps(r) + "\n" for r in rows[k]))
@@ -165,8 +154,8 @@ def settings_line(cfg: TrainConfig, overrides: dict[str, Any]) -> str:
     The rest come from the checkpoint's config, the settings of its last training run (a
     checkpoint resumed under ``faithful`` physics fine-tunes under ``faithful`` by default).
     """
-    shown = ", ".join(f"{k}={getattr(cfg, k)}{'*' if k in overrides else ''}"
-                      for k in SHOWN_SETTINGS)
+    flat = cfg.flat()
+    shown = ", ".join(f"{k}={flat[k]}{'*' if k in overrides else ''}" for k in SHOWN_SETTINGS)
     return f"settings {shown} (* set by a flag; the others are the checkpoint's, from its last run)"
 
 
@@ -299,13 +288,13 @@ def run(source: str, targets: Sequence[str], models: str | None = None, episodes
     """
     say = log or (lambda _: None)
     ckpts, labels = load_sources(source, seeds)
-    model = ckpts[0].config.model
+    model = ckpts[0].config.network.model
     schemes: list[str | None]
     if model == "mlp":
         schemes = [s for s in (models or "mlpaa,mlpp").split(",") if s]
     else:
         schemes = [None]
-    table: dict[str, Any] = {"source": ckpts[0].config.env, "model": model,
+    table: dict[str, Any] = {"source": ckpts[0].config.env.name, "model": model,
                              "profile": profile, "episodes": episodes, "seeds": labels,
                              "rows": []}
     for target in targets:

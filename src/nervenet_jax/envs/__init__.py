@@ -20,11 +20,11 @@ from nervenet_jax.envs.centipede import Centipede
 from nervenet_jax.envs.integrate import DEFAULT_RK4_LOOP, RK4_LOOPS
 from nervenet_jax.envs.snake import Snake
 from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
-from nervenet_jax.graph import ObsSpec
+from nervenet_jax.graph import AgentGraph, ObsSpec, from_mjcf
 
 __all__ = ["AutoReset", "Batched", "Centipede", "DEFAULT_RK4_LOOP", "METRIC_KEYS", "MjxEnv",
            "PROFILES", "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "family", "host", "make",
-           "names", "resolve_batch_mode"]
+           "names", "obs_spec", "agent_graph", "resolve_batch_mode"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 
@@ -40,6 +40,20 @@ def family(name: str) -> str:
         if name.startswith(prefix):
             return prefix
     raise ValueError(_unknown(name))
+
+
+def obs_spec(name: str) -> ObsSpec:
+    """The flat observation's layout of ``name``: Centipedes add their bodies' contact forces."""
+    return ObsSpec(2, cfrc_ext=family(name) != "Snake")
+
+
+def agent_graph(name: str, star: bool = False) -> AgentGraph:
+    """The agent graph of ``name`` from its C MuJoCo model (no MJX env is built)."""
+    models = assets.all_models()
+    if name not in models:
+        raise ValueError(_unknown(name))
+    return from_mjcf(mujoco.MjModel.from_xml_string(models[name]), obs_spec(name), star=star,
+                     name=name)
 
 
 def _unknown(name: str) -> str:
@@ -70,9 +84,9 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
                   profile=profile if isinstance(profile, str) else "custom")
     try:
         if fam == "Snake":
-            return Snake(frame_skip=frame_skip or 4, obs_spec=ObsSpec(2, cfrc_ext=False),
+            return Snake(frame_skip=frame_skip or 4, obs_spec=obs_spec(name),
                          num_pods=size, **common, **overrides)
-        return Centipede(frame_skip=frame_skip or 5, obs_spec=ObsSpec(2, cfrc_ext=True),
+        return Centipede(frame_skip=frame_skip or 5, obs_spec=obs_spec(name),
                          num_legs=size, **common, **overrides)
     except TypeError as err:
         raise ValueError(f"bad override for {name}: {err}") from None

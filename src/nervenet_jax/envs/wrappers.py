@@ -14,7 +14,7 @@ from nervenet_jax.envs.base import MjxEnv, State
 BATCH_MODES = ("auto", "vmap", "map")
 # On CPU, vmap over MJX's level-by-level body-tree scans slows down with the tree's depth and
 # collapses for deep trees; lax.map runs the batch one environment at a time instead. Measured
-# at 32 envs, vmap against map (docs/benchmarks.md, session 19): SnakeFour (depth 4) 16.6k
+# at 32 envs, vmap against map (docs/benchmarks.md): SnakeFour (depth 4) 16.6k
 # against 8.9k env steps/s, SnakeFive (5) 3.6k against 7.5k, CentipedeSix (5) 1.3k each,
 # SnakeSix (6) 0.36k against 4.9k, CentipedeEight (6) 0.35k against 0.67k. So vmap up to
 # depth 4, lax.map from depth 5.

@@ -1,0 +1,101 @@
+"""Every ``PerfConfig`` setting changes speed, never results: each one held to the reference
+path (``models/nervenet.py`` for the networks, the plain batch and fresh resets for the env)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nervenet_jax import envs, factory, graph, models
+from nervenet_jax.config import PerfConfig, TrainConfig
+
+REFERENCE = PerfConfig(layout="batch", message_passing="segment", typed_matmul="gather",
+                       weight_grad="dot", matmul_precision="float32", prop_loop="unroll")
+SETTINGS = [("layout", "node"), ("message_passing", "dense"), ("message_passing", "senders"),
+            ("typed_matmul", "select"), ("typed_matmul", "stack"), ("typed_matmul", "group"),
+            ("weight_grad", "split"), ("prop_loop", "scan"), ("matmul_precision", "bf16x3")]
+NETWORKS = {  # a directed NerveNet-2 with per-kind outputs, a NerveNet-1, a TreeNet
+    "nervenet": dict(prop_steps=2, edge_direction="directed", value="gnn", output="per_kind"),
+    "nervenet-1": dict(prop_steps=2, aggregation="sum", update="mlp", value="shared"),
+    "treenet": dict(prop_steps=2, edge_direction="tied"),
+}
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """Per network: its config, graph, parameters (moved off their init) and the reference
+    outputs and gradients on a batch of observations."""
+    out = {}
+    for name, settings in NETWORKS.items():
+        model = name.split("-")[0]
+        cfg = TrainConfig.from_flat(env="CentipedeFour", model=model, **settings)
+        g = graph.pad(factory.agent_graph("CentipedeFour", model))
+        net = models.make_network(model, g, cfg.network)  # perf None: models/nervenet.py
+        params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
+        obs = jax.random.normal(jax.random.PRNGKey(1), (3, 4, g.observation_size))
+        out[name] = (cfg, g, params, obs, net.apply(params, obs), _grads(net, params, obs))
+    return out
+
+
+def _grads(net: models.Network, params, obs):
+    def loss(p):
+        mean, log_std, value = net.apply(p, obs)
+        return jnp.sum(jnp.tanh(mean)) + 1e-2 * jnp.sum(value ** 2) + jnp.sum(log_std)
+
+    return jax.grad(loss)(params)
+
+
+@pytest.mark.parametrize("name", list(NETWORKS))
+@pytest.mark.parametrize("field,value", SETTINGS)
+def test_each_network_speed_setting_meets_the_reference(reference, name, field, value):
+    cfg, g, params, obs, ref_out, ref_grads = reference[name]
+    perf = dataclasses.replace(REFERENCE, **{field: value})
+    fast = models.make_network(cfg.network.model, g, cfg.network, perf)
+    for a, b in zip(fast.apply(params, obs), ref_out, strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=2e-5)
+    for a, b in zip(jax.tree_util.tree_leaves(_grads(fast, params, obs)),
+                    jax.tree_util.tree_leaves(ref_grads), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-4)
+
+
+def test_the_default_perf_block_is_the_reference_network(reference):
+    """The defaults together (node layout, ...) and the shipped CentipedeSix agents' settings
+    (dense, node, bf16x3) also meet the reference."""
+    cfg, g, params, obs, ref_out, _ = reference["nervenet"]
+    shipped = PerfConfig(layout="node", message_passing="dense", matmul_precision="bf16x3")
+    for perf in (PerfConfig(), shipped):
+        out = models.make_network("nervenet", g, cfg.network, perf).apply(params, obs)
+        np.testing.assert_allclose(out[0], ref_out[0], rtol=1e-4, atol=2e-5)
+
+
+@pytest.fixture(scope="module")
+def snake():
+    return envs.make("SnakeThree", profile="fast", max_steps=5)
+
+
+def test_batch_modes_step_the_same_states(snake, quick_jit):
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (3, snake.action_size), minval=-1.0)
+    outs = []
+    for mode in ("vmap", "map"):
+        b = envs.Batched(envs.AutoReset(snake), mode)
+        outs.append(quick_jit(lambda k, a, b=b: b.step(b.reset(k), a))(keys, actions))
+    for a, c in zip(jax.tree_util.tree_leaves(outs[0]), jax.tree_util.tree_leaves(outs[1]),
+                    strict=True):
+        np.testing.assert_allclose(a, c, rtol=1e-5, atol=1e-6)
+
+
+def test_a_reset_pool_holds_fresh_initial_states(snake, quick_jit):
+    """A pool changes which initial states episodes start from, not their distribution: every
+    pooled start is the reset of some key, and batch entries draw different ones."""
+    b = envs.Batched(envs.AutoReset(snake), "vmap")
+    states, pool = quick_jit(lambda k: b.begin(k, 16, 4))(jax.random.PRNGKey(2))
+    k_pool, _ = jax.random.split(jax.random.PRNGKey(2))
+    fresh = quick_jit(jax.vmap(snake.reset))(jax.random.split(k_pool, 4))
+    np.testing.assert_allclose(pool.data.qpos, fresh.data.qpos, atol=1e-6)
+    starts = np.asarray(states.data.qpos)
+    assert all(np.abs(np.asarray(pool.data.qpos) - q).sum(-1).min() < 1e-6 for q in starts)
+    assert len({tuple(np.round(q, 5)) for q in starts}) > 1
