@@ -16,10 +16,10 @@ REFERENCE = PerfConfig(layout="batch", message_passing="segment", typed_matmul="
 SETTINGS = [("layout", "node"), ("message_passing", "dense"), ("message_passing", "senders"),
             ("typed_matmul", "select"), ("typed_matmul", "stack"), ("typed_matmul", "group"),
             ("weight_grad", "split"), ("prop_loop", "scan"), ("matmul_precision", "bf16x3")]
-NETWORKS = {  # a directed NerveNet-2 with per-kind outputs, a NerveNet-1, a TreeNet
+NETWORKS = {  # a directed NerveNet-2 with per-kind outputs; a tied TreeNet-1, sums, MLP update
     "nervenet": dict(prop_steps=2, edge_direction="directed", value="gnn", output="per_kind"),
-    "nervenet-1": dict(prop_steps=2, aggregation="sum", update="mlp", value="shared"),
-    "treenet": dict(prop_steps=2, edge_direction="tied"),
+    "treenet": dict(prop_steps=2, edge_direction="tied", aggregation="sum", update="mlp",
+                    value="shared"),
 }
 
 

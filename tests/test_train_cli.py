@@ -656,9 +656,9 @@ def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
             path = f.relative_to(root).as_posix()
             if path in own:
                 assert seeds["own_body_reward"][str(meta["seed"])] == round(own[path], 1)
-        best = max(seeds["own_body_reward"], key=lambda k: seeds["own_body_reward"][k])
-        assert seeds["default"] == int(best)
-        assert checkpoint.resolve(folder).parent.name == f"seed{best}"
+        rewards = seeds["own_body_reward"]
+        assert rewards[str(seeds["default"])] == max(rewards.values())
+        assert checkpoint.resolve(folder).parent.name == f"seed{seeds['default']}"
         found.add((model, env))
     for model in ("nervenet", "mlp", "treenet"):
         assert {(model, e) for e in ("CentipedeFour", "CentipedeSix", "SnakeThree",

@@ -1,4 +1,4 @@
-"""MJCF generators for the NerveNet agents (Centipede, CpCentipede, Snake).
+"""MJCF generators for the NerveNet agents (Centipede, CpCentipede, Snake, the Walkers).
 
 The bodies, joints, ranges, gears, densities and names follow the original NerveNet release
 (see ``shared/reference/original-nervenet.md``). Everything is generated from a few numbers, so
@@ -171,6 +171,8 @@ def all_models() -> dict[str, str]:
         models["CpCentipede" + NUMBER_WORDS[n]] = centipede_xml(n, crippled=True)
     for n in SNAKE_PODS:
         models["Snake" + NUMBER_WORDS[n]] = snake_xml(n)
+    for name in WALKER_NAMES:
+        models[name] = walker_xml(name)
     return models
 
 
@@ -184,3 +186,155 @@ def write_assets(directory: str | Path) -> list[Path]:
         path.write_text(xml)
         paths.append(path)
     return paths
+
+
+# -- the Walker task set (paper section 5.3) -------------------------------------------------
+# The original release states these bodies in world coordinates (MuJoCo 3+ refuses that); they
+# are described here the same way and written out in local ones (``_body_xml``). No body is
+# rotated, so a local position is the world one minus the parent body's world position.
+WALKER_NAMES = ("WalkerHopper", "WalkerHalfHumanoid", "WalkerOstrich", "WalkerWolf", "WalkerHorse",
+                "WalkerKangaroo")
+_WALKER_DEFAULTS = {  # the Hopper has defaults of its own; the other five share one set
+    "hopper": ['<joint armature="1" damping="1" limited="true"/>',
+               '<geom conaffinity="1" condim="1" contype="1" margin="0.001" rgba="0.8 0.6 0.4 1"'
+               ' solimp=".8 .8 .01" solref=".02 1"/>'],
+    "walker": ['<joint armature="0.01" damping=".1" limited="true"/>',
+               '<geom conaffinity="0" condim="3" contype="1" density="1000" friction=".7 .1 .1"'
+               ' rgba="0.8 0.6 0.4 1"/>'],
+}
+
+
+def _fmt(*xs: float) -> str:
+    return " ".join(f"{x:.6g}" for x in xs)
+
+
+def _sub(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    return tuple(round(x - y, 9) for x, y in zip(a, b, strict=True))
+
+
+def _body_xml(body: dict, parent: tuple[float, float, float], indent: str) -> list[str]:
+    """One body (world coordinates in ``body``) written in local coordinates."""
+    at, i2 = body["pos"], indent + "  "
+    lines = [f'{indent}<body name="{body["name"]}" pos="{_fmt(*_sub(at, parent))}">']
+    for name, pos, extra in body.get("joints", ()):
+        lines.append(f'{i2}<joint name="{name}" pos="{_fmt(*_sub(pos, at))}" {extra}/>')
+    for name, a, b, extra in body.get("geoms", ()):
+        fromto = _fmt(*_sub(a, at), *_sub(b, at))
+        lines.append(f'{i2}<geom name="{name}" type="capsule" fromto="{fromto}" {extra}/>')
+    for name, pos in body.get("sites", ()):
+        lines.append(f'{i2}<site name="{name}" pos="{_fmt(*_sub(pos, at))}" size="0.08 0.08"/>')
+    for child in body.get("children", ()):
+        lines += _body_xml(child, at, i2)
+    return lines + [f"{indent}</body>"]
+
+
+def _walker_leg(i: int, x: float, y: float, foot_shift: float) -> dict:
+    """Thigh, leg and foot of leg ``i`` hanging at (x, y): three hinges about -y."""
+    hinge = 'axis="0 -1 0" type="hinge"'
+    foot = {"name": f"foot_{i}", "pos": (x + foot_shift, y, 0.1),
+            "joints": [(f"footjoint_{i}", (x, y, 0.1), f'{hinge} range="-45 45"')],
+            "geoms": [(f"footgeom_{i}", (x - 0.13, y, 0.1), (x + 0.26, y, 0.1),
+                       'size="0.06" friction="2.0"')]}
+    leg = {"name": f"leg_{i}", "pos": (x, y, 0.35),
+           "joints": [(f"legjoint_{i}", (x, y, 0.6), f'{hinge} range="-150 0"')],
+           "geoms": [(f"leggeom_{i}", (x, y, 0.6), (x, y, 0.1), 'size="0.04" friction="0.9"')],
+           "children": [foot]}
+    return {"name": f"thigh_{i}", "pos": (x, y, 1.05),
+            "joints": [(f"thighjoint_{i}", (x, y, 1.05), f'{hinge} range="-50 50"')],
+            "geoms": [(f"thighgeom_{i}", (x, y, 1.05), (x, y, 0.6), 'size="0.05" friction="0.9"')],
+            "children": [leg]}
+
+
+def _appendage(body: str, joint: str, at: tuple, rng: str, geoms: list, sites=()) -> dict:
+    """A tail or a head: one body on one hinge about -y at ``at``."""
+    return {"name": body, "pos": at, "sites": list(sites),
+            "joints": [(joint, at, f'axis="0 -1 0" type="hinge" range="{rng}"')], "geoms": geoms}
+
+
+def _walker_spec(name: str) -> dict:
+    """Torso geoms and sites, appendages, legs (x, y), foot offset, motors (joint, gear)."""
+    upright = [("torso_geom", (0, 0, 1.45), (0, 0, 1.05), 'size="0.05" friction="0.9"')]
+    cheetah = 'size="0.046" density="500"'
+    legs = lambda n: [(f"{j}joint_{i}", 100) for i in range(1, n + 1)  # noqa: E731
+                      for j in ("thigh", "leg", "foot")]
+    specs = {
+        "WalkerHopper": dict(defaults="hopper", floor="20 20 .125", geoms=upright, legs=[(0, 0)],
+                             foot=0.13, motors=[(j, 200) for j, _ in legs(1)]),
+        "WalkerHalfHumanoid": dict(geoms=upright, legs=[(0, 0), (0, 0)], foot=0.13,
+                                   motors=legs(2)),
+        "WalkerOstrich": dict(
+            geoms=[("torso_geom", (-0.2, 0, 1.0), (0.1, 0, 1.1),
+                    'size="0.05" friction="0.9" density="300"')],
+            parts=[_appendage("tail", "tailjoint", (-0.2, 0, 1.0), "-50 50", [
+                       ("tailgeom", (-0.2, 0, 1.0), (-0.5, 0, 1.0),
+                        'size="0.05" friction="0.9" density="500"')]),
+                   _appendage("headbody", "neckjoint", (0.1, 0, 1.1), "-50 50", [
+                       ("neck", (0.1, 0, 1.1), (0.2, 0, 1.55),
+                        'size="0.05" friction="0.9" density="200"'),
+                       ("head", (0.2, 0, 1.55), (0.3, 0, 1.45),
+                        'size="0.05" friction="0.9" density="200"')],
+                       [("head", (0.2, 0, 1.55))])],
+            legs=[(0, 0), (0, 0)], foot=0.13,
+            motors=legs(2) + [("tailjoint", 100), ("neckjoint", 100)]),
+        "WalkerKangaroo": dict(
+            geoms=[("torso_geom", (-0.3, 0, 1.0), (0.5, 0, 1.2),
+                    'size="0.05" friction="0.9" density="400"')],
+            parts=[_appendage("tail", "tailjoint", (-0.3, 0, 1.0), "-50 10", [
+                       ("tailgeom", (-0.3, 0, 1.0), (-0.6, 0, 0.2),
+                        'size="0.05" friction="0.9" density="500"')]),
+                   _appendage("headbody", "neckjoint", (0.5, 0, 1.2), "-50 10", [
+                       ("ear", (0.5, 0, 1.2), (0.4, 0, 1.3),
+                        'size="0.03" friction="0.9" density="200"'),
+                       ("mouth", (0.5, 0, 1.2), (0.65, 0, 1.2),
+                        'size="0.04" friction="0.9" density="200"')],
+                       [("head", (0.5, 0, 1.2))])],
+            legs=[(0, 0), (0, 0)], foot=0.13,
+            motors=legs(2) + [("tailjoint", 200), ("neckjoint", 100)]),
+        "WalkerWolf": dict(  # the release's WalkersHalfcheetah: two legs and a neck
+            geoms=[("torso", (-0.5, 0, 1.05), (0.5, 0, 1.05), cheetah)],
+            sites=[("front", (-0.5, 0, 1.05)), ("back", (0.5, 0, 1.05))],
+            parts=[_appendage("headbody", "neckjoint", (0.5, 0, 1.05), "-50 50", [
+                ("neck", (0.5, 0, 1.05), (0.5, 0, 1.65), cheetah),
+                ("head", (0.5, 0, 1.65), (0.8, 0, 1.46), cheetah)], [("tip", (0.5, 0, 1.65))])],
+            legs=[(0.5, 0), (-0.5, 0)], foot=0.065, motors=legs(2) + [("neckjoint", 100)]),
+        "WalkerHorse": dict(  # the release's WalkersFullcheetah: four legs
+            geoms=[("torso", (-0.5, 0, 1.05), (0.5, 0, 1.05), cheetah),
+                   ("neck", (0.5, 0, 1.05), (0.7, 0, 1.25), cheetah),
+                   ("head", (0.7, 0, 1.25), (0.8, 0, 1.15), cheetah),
+                   ("torsoFront", (0.5, -0.1, 1.05), (0.5, 0.1, 1.05), cheetah),
+                   ("torsoBack", (-0.5, -0.1, 1.05), (-0.5, 0.1, 1.05), cheetah)],
+            sites=[("front", (-0.5, 0, 1.05)), ("back", (0.5, 0, 1.05))],
+            legs=[(0.5, 0.1), (0.5, -0.1), (-0.5, 0.1), (-0.5, -0.1)], foot=0.065,
+            motors=legs(4)),
+    }
+    if name not in specs:
+        raise ValueError(f"unknown walker {name!r}; choose one of {list(WALKER_NAMES)}")
+    return specs[name]
+
+
+def walker_xml(name: str) -> str:
+    """MJCF text (local coordinates) of the Walker ``name`` (one of ``WALKER_NAMES``)."""
+    spec = _walker_spec(name)
+    root = (0.0, 0.0, 1.25)
+    free = 'armature="0" damping="0" limited="false" stiffness="0"'
+    torso = {"name": "torso", "pos": root, "geoms": spec["geoms"], "sites": spec.get("sites", []),
+             "joints": [("rootx", (0, 0, 0), f'axis="1 0 0" type="slide" {free}'),
+                        ("rootz", (0, 0, 0), f'axis="0 0 1" type="slide" ref="1.25" {free}'),
+                        ("rooty", root, f'axis="0 1 0" type="hinge" {free}')],
+             "children": spec.get("parts", []) + [
+                 _walker_leg(i + 1, x, y, spec["foot"]) for i, (x, y) in enumerate(spec["legs"])]}
+    lines = [f'<mujoco model="{name}">',
+             '  <compiler angle="degree" coordinate="local" inertiafromgeom="true"/>',
+             '  <option integrator="RK4" timestep="0.002"/>', "  <default>"]
+    lines += ["    " + x for x in _WALKER_DEFAULTS[spec.get("defaults", "walker")]]
+    lines += ["  </default>", "  <worldbody>",
+              '    <light cutoff="100" diffuse="1 1 1" dir="0 0 -1.3" directional="true"'
+              ' pos="0 0 1.3" specular=".1 .1 .1"/>',
+              '    <geom name="floor" type="plane" pos="0 0 0"'
+              f' size="{spec.get("floor", "40 40 40")}" conaffinity="1" condim="3"'
+              ' rgba="0.8 0.9 0.8 1"/>']
+    lines += _body_xml(torso, (0.0, 0.0, 0.0), "    ")
+    lines += ["  </worldbody>", "  <actuator>"]
+    lines += [f'    <motor name="{j}" joint="{j}" ctrllimited="true" ctrlrange="-1 1" gear="{g}"/>'
+              for j, g in spec["motors"]]
+    return "\n".join(lines + ["  </actuator>", "</mujoco>", ""])

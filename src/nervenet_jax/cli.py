@@ -225,7 +225,9 @@ def cmd_graph(args: argparse.Namespace) -> int:
             not args.source.lstrip().startswith("<"):
         raise UsageError(f"{args.source!r} is neither a known environment nor an MJCF file; "
                          f"known environments: {', '.join(models)}")
-    obs_spec = graph_lib.ObsSpec(2, cfrc_ext=not args.source.startswith("Snake"))
+    from nervenet_jax import envs
+
+    obs_spec = envs.obs_spec(args.source) if args.source in models else graph_lib.ObsSpec()
     g = graph_lib.from_mjcf(source, obs_spec, star=args.star,
                             name=args.source if args.source in models else None)
     if args.json:
@@ -251,12 +253,11 @@ def cmd_envs(args: argparse.Namespace) -> int:
     import mujoco
 
     from nervenet_jax import assets, envs
-    from nervenet_jax import graph as graph_lib
 
     rows = []
     for name, xml in assets.all_models().items():
         m = mujoco.MjModel.from_xml_string(xml)
-        spec = graph_lib.ObsSpec(2, cfrc_ext=envs.family(name) != "Snake")
+        spec = envs.obs_spec(name)
         rows.append({"name": name, "family": envs.family(name), "observation_size":
                      spec.size(m), "action_size": int(m.nu), "bodies": int(m.nbody)})
     if args.json:

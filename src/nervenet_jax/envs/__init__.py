@@ -19,12 +19,13 @@ from nervenet_jax.envs.base import (
 from nervenet_jax.envs.centipede import Centipede
 from nervenet_jax.envs.integrate import DEFAULT_RK4_LOOP, RK4_LOOPS
 from nervenet_jax.envs.snake import Snake
+from nervenet_jax.envs.walker import Walker
 from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
 from nervenet_jax.graph import AgentGraph, ObsSpec, from_mjcf
 
 __all__ = ["AutoReset", "Batched", "Centipede", "DEFAULT_RK4_LOOP", "METRIC_KEYS", "MjxEnv",
-           "PROFILES", "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "family", "host", "make",
-           "names", "obs_spec", "agent_graph", "resolve_batch_mode"]
+           "PROFILES", "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "Walker", "agent_graph",
+           "family", "host", "make", "names", "obs_spec", "resolve_batch_mode"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 
@@ -35,16 +36,19 @@ def names() -> list[str]:
 
 
 def family(name: str) -> str:
-    """``Centipede``, ``CpCentipede`` or ``Snake``: agents of one family share node kinds."""
-    for prefix in ("CpCentipede", "Centipede", "Snake"):
+    """``Centipede``, ``CpCentipede``, ``Snake`` or ``Walker``: agents of one family share node
+    kinds."""
+    for prefix in ("CpCentipede", "Centipede", "Snake", "Walker"):
         if name.startswith(prefix):
             return prefix
     raise ValueError(_unknown(name))
 
 
 def obs_spec(name: str) -> ObsSpec:
-    """The flat observation's layout of ``name``: Centipedes add their bodies' contact forces."""
-    return ObsSpec(2, cfrc_ext=family(name) != "Snake")
+    """The flat observation's layout of ``name``: Centipedes add their bodies' contact forces,
+    Walkers keep every position but the root's x."""
+    fam = family(name)
+    return ObsSpec(1 if fam == "Walker" else 2, cfrc_ext=fam in ("Centipede", "CpCentipede"))
 
 
 def agent_graph(name: str, star: bool = False) -> AgentGraph:
@@ -79,10 +83,13 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
     mj_model = apply_profile(mj_model, profile, integrator=integrator, iterations=iterations,
                              ls_iterations=ls_iterations)
     fam = family(name)
-    size = _WORD_TO_NUMBER[name[len(fam):]]
     common = dict(name=name, mj_model=mj_model, max_steps=max_steps, rk4_loop=rk4_loop,
                   profile=profile if isinstance(profile, str) else "custom")
     try:
+        if fam == "Walker":
+            return Walker(frame_skip=frame_skip or 4, obs_spec=obs_spec(name), **common,
+                          **overrides)
+        size = _WORD_TO_NUMBER[name[len(fam):]]
         if fam == "Snake":
             return Snake(frame_skip=frame_skip or 4, obs_spec=obs_spec(name),
                          num_pods=size, **common, **overrides)
