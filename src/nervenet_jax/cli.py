@@ -1,4 +1,5 @@
-"""The ``nervenet-jax`` command line: train, evaluate, transfer, plot, graph, envs, bench."""
+"""The ``nervenet-jax`` command line: train, evaluate, robustness, transfer, plot, graph, envs,
+bench, assets."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from typing import Any
 from nervenet_jax import driver
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.flags import (
+    add_backend_flag,
     add_config_flags,
     changed_settings,
     given_settings,
@@ -331,13 +333,6 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_backend_flag(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", choices=["auto", "mujoco", "mjx"], default="auto",
-                   help="physics of the evaluation: C MuJoCo on the host or MJX (default auto: "
-                   "C MuJoCo, the faster for up to thousands of episodes on CPU and GPU "
-                   "machines alike)")
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nervenet-jax", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -368,6 +363,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_backend_flag(e)
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(fn=cmd_evaluate)
+
+    from nervenet_jax.robustness import add_command
+
+    add_command(sub)
 
     tr = sub.add_parser("transfer", help="zero-shot (and fine-tuned) transfer of a checkpoint")
     tr.add_argument("--from", dest="source", required=True, help="checkpoint or run directory")

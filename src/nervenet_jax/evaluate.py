@@ -36,11 +36,13 @@ def random_policy(env_name: str, profile: str = "faithful", max_steps: int = 100
 
 
 def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | None = None,
-               profile: str | None = None, max_steps: int = 1000) -> Policy:
+               profile: str | None = None, max_steps: int = 1000,
+               perturb: envs.Perturb | dict | None = None) -> Policy:
     """The checkpoint's policy on ``env_name`` (default: its own env), transferred if needed.
 
     NerveNet and TreeNet reuse their weights on any agent of the family (new nodes reuse the
     weights of their kind); an MLP on another agent needs ``transfer='mlpaa'`` or ``'mlpp'``.
+    ``perturb`` scales the target body's mass, gears or friction (``envs.Perturb``).
     """
     cfg, model = ckpt.config, ckpt.config.network.model
     own = cfg.env.name
@@ -48,7 +50,7 @@ def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | No
     profile = profile or cfg.env.profile
     src_graph = factory.agent_graph(own, model)
     src_padded = graph_lib.pad(src_graph)
-    env = envs.make(env_name, profile=profile, max_steps=max_steps)
+    env = envs.make(env_name, profile=profile, max_steps=max_steps, perturb=perturb)
     clip = cfg.network.obs_clip
     if env_name == own:
         return Policy(env, factory.network(cfg, src_padded), ckpt.params, ckpt.obs_stats, clip,

@@ -76,3 +76,10 @@ def changed_settings(old: TrainConfig, new: TrainConfig) -> dict[str, tuple[Any,
     """``name -> (old, new)`` for each setting a resumed run changes (its step budget aside)."""
     a, b = old.flat(), new.flat()
     return {k: (a[k], b[k]) for k in b if k not in ("total_steps", "seeds") and a[k] != b[k]}
+
+
+def add_backend_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=["auto", "mujoco", "mjx"], default="auto",
+                   help="physics of the evaluation: C MuJoCo on the host or MJX (default auto: "
+                   "C MuJoCo, the faster for up to thousands of episodes on CPU and GPU "
+                   "machines alike)")

@@ -207,7 +207,7 @@ def make_chunked(config: TrainConfig, length: int, setup: factory.Setup | None =
 
     Nothing in it calls back to the host: metrics come back from each call, so the host writes
     them and saves periodic checkpoints between calls, and JAX's persistent compilation cache
-    can keep both programs (``runner.run_training`` with ``iterations_per_call``). ``first`` is
+    can keep both programs (``driver.run_training`` with ``iterations_per_call``). ``first`` is
     a traced argument: one compiled ``run`` serves every call. Same key, same result as
     ``make_train`` up to float rounding (the two programs fuse differently).
     """

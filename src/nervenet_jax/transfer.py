@@ -52,7 +52,7 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     the fine-tuned checkpoint and its metrics (one ``seed<k>/`` folder each for several
     checkpoints). ``log`` receives progress lines: the start, about every tenth of the
     iterations, and the end. ``iterations_per_call`` N > 0 trains in calls of N iterations
-    that return their metrics (``train.compile_in_calls``; JAX's persistent compilation cache
+    that return their metrics (``driver.compile_runs``; JAX's persistent compilation cache
     can keep them), 0 as one program reporting by host callbacks (``make_train``).
     """
     ckpts = [ckpts] if isinstance(ckpts, checkpoint.Checkpoint) else list(ckpts)

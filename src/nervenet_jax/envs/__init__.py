@@ -18,14 +18,16 @@ from nervenet_jax.envs.base import (
 )
 from nervenet_jax.envs.centipede import Centipede
 from nervenet_jax.envs.integrate import DEFAULT_RK4_LOOP, RK4_LOOPS
+from nervenet_jax.envs.perturb import Perturb, perturb_model
 from nervenet_jax.envs.snake import Snake
 from nervenet_jax.envs.walker import Walker
 from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
 from nervenet_jax.graph import AgentGraph, ObsSpec, from_mjcf
 
 __all__ = ["AutoReset", "Batched", "Centipede", "DEFAULT_RK4_LOOP", "METRIC_KEYS", "MjxEnv",
-           "PROFILES", "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "Walker", "agent_graph",
-           "family", "host", "make", "names", "obs_spec", "resolve_batch_mode"]
+           "PROFILES", "Perturb", "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "Walker",
+           "agent_graph", "family", "host", "make", "names", "obs_spec", "perturb_model",
+           "resolve_batch_mode"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 
@@ -67,12 +69,13 @@ def _unknown(name: str) -> str:
 def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
          max_steps: int = 1000, integrator: str | None = None, iterations: int | None = None,
          ls_iterations: int | None = None, rk4_loop: str = DEFAULT_RK4_LOOP,
-         **overrides: Any) -> MjxEnv:
+         perturb: Perturb | dict | None = None, **overrides: Any) -> MjxEnv:
     """The environment ``name`` (see ``names()``) under a physics ``profile``.
 
     ``integrator``, ``iterations`` and ``ls_iterations`` override the profile's solver
-    settings; ``rk4_loop`` picks how RK4 is stepped (``MjxEnv.rk4_loop``); further keyword
-    arguments override the task's fields (e.g. ``survive_bonus``).
+    settings; ``rk4_loop`` picks how RK4 is stepped (``MjxEnv.rk4_loop``); ``perturb`` (a
+    ``Perturb`` or a dict of its fields) scales the body's mass, motor gears or friction;
+    further keyword arguments override the task's fields (e.g. ``survive_bonus``).
     """
     models = assets.all_models()
     if name not in models:
@@ -82,6 +85,7 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
     mj_model = mujoco.MjModel.from_xml_string(models[name])
     mj_model = apply_profile(mj_model, profile, integrator=integrator, iterations=iterations,
                              ls_iterations=ls_iterations)
+    mj_model = perturb_model(mj_model, perturb)
     fam = family(name)
     common = dict(name=name, mj_model=mj_model, max_steps=max_steps, rk4_loop=rk4_loop,
                   profile=profile if isinstance(profile, str) else "custom")

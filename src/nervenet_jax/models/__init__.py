@@ -48,8 +48,7 @@ def make_network(model: str, graph: PaddedGraph, net, perf=None) -> Network:
         raise ValueError(f"unknown model {model!r}; choose one of {list(MODELS)}")
     if graph.node_mask.ndim != 1:
         raise ValueError("make_network takes one (unbatched) PaddedGraph; use graph.index(i)")
-    matmul = kernels.matmul_for(perf.weight_grad) if perf is not None else kernels.matmul_for(
-        "dot")
+    matmul = kernels.matmul_for("dot" if perf is None else perf.weight_grad)
     core = gnn_states if perf is None else kernels.make_core(perf)
     if model == "random":
         return make_random(graph)

@@ -1,0 +1,67 @@
+"""Perturbed bodies reach the physics, and the robustness sweep of a shipped agent."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from nervenet_jax import envs
+from nervenet_jax.cli import main
+
+
+def _x_after(model: mujoco.MjModel, ctrl: float, steps: int = 40) -> float:
+    d = mujoco.MjData(model)
+    d.ctrl[:] = ctrl
+    mujoco.mj_step(model, d, nstep=steps)
+    return float(np.abs(d.qpos[3:]).sum())  # how far the joints turned
+
+
+def test_perturbations_scale_the_model_and_reach_the_physics():
+    base = envs.make("SnakeThree", profile="fast").mj_model
+    heavy = envs.make("SnakeThree", profile="fast", perturb={"mass": 2.0}).mj_model
+    strong = envs.make("SnakeThree", profile="fast", perturb=envs.Perturb(gear=2.0)).mj_model
+    slippery = envs.make("CentipedeFour", perturb={"friction": 0.5}).mj_model
+    np.testing.assert_allclose(heavy.body_mass, 2 * base.body_mass)
+    np.testing.assert_allclose(heavy.body_inertia, 2 * base.body_inertia)
+    np.testing.assert_allclose(strong.actuator_gear[:, 0], 2 * base.actuator_gear[:, 0])
+    np.testing.assert_allclose(slippery.geom_friction,
+                               0.5 * envs.make("CentipedeFour").mj_model.geom_friction)
+    # under the same action a stronger motor turns the joints further, a heavier body less
+    moved = {name: _x_after(m, 0.5) for name, m in
+             (("base", base), ("heavy", heavy), ("strong", strong))}
+    assert moved["strong"] > moved["base"] > moved["heavy"], moved
+    # and the MJX env sees the same model
+    env = envs.make("SnakeThree", profile="fast", perturb={"gear": 2.0})
+    np.testing.assert_allclose(np.asarray(env.mjx_model.actuator_gear[:, 0]),
+                               strong.actuator_gear[:, 0])
+    with pytest.raises(ValueError, match="positive"):
+        envs.make("SnakeThree", perturb={"mass": -1.0})
+    with pytest.raises(ValueError, match="unknown perturbation"):
+        envs.make("SnakeThree", perturb={"length": 2.0})
+
+
+def test_a_heavier_body_moves_less_in_mjx(quick_jit):
+    outs = []
+    for mass in (1.0, 3.0):
+        env = envs.make("SnakeThree", profile="fast", max_steps=5, perturb={"mass": mass})
+        s = quick_jit(env.reset)(jax.random.PRNGKey(0))
+        s = quick_jit(env.step)(s, jnp.ones(env.action_size))
+        outs.append(float(jnp.abs(s.data.qvel[3:]).sum()))
+    assert outs[1] < outs[0], outs
+
+
+def test_cli_robustness_sweep_of_a_shipped_agent(root, capsys):
+    ck = root / "checkpoints" / "nervenet" / "SnakeThree"
+    assert main(["robustness", str(ck), "--episodes", "2", "--factors",
+                 "mass=0.8;strength=2", "--json"]) == 0
+    out = capsys.readouterr()
+    res = json.loads(out.out.strip().splitlines()[-1])
+    assert res["env"] == "SnakeThree" and len(res["mass"]) == len(res["strength"]) == 1
+    assert res["mass_mean"] == res["mass"][0] and np.isfinite(res["base_reward"])
+    assert "[robustness] SnakeThree strength x2" in out.err
+    assert main(["robustness", str(ck), "--factors", "mass=-1"]) == 2
+    assert "positive" in capsys.readouterr().err
+    assert main(["robustness", str(ck), "--factors", "colour=2"]) == 2
