@@ -251,6 +251,24 @@ def _appendage(body: str, joint: str, at: tuple, rng: str, geoms: list, sites=()
             "joints": [(joint, at, f'axis="0 -1 0" type="hinge" range="{rng}"')], "geoms": geoms}
 
 
+def _tailed(back: tuple, front: tuple, density: int, tail_end: tuple, rng: str,
+            head: list, head_site: tuple, tail_gear: int, legs: list) -> dict:
+    """A two-legged walker with a tail at the torso's back end and a head at its front: the
+    Ostrich and the Kangaroo. ``head`` lists two (geom, far end, radius): the first starts at
+    the neck joint, the second at the head site."""
+    fr = 'friction="0.9"'
+    return dict(
+        geoms=[("torso_geom", back, front, f'size="0.05" {fr} density="{density}"')],
+        parts=[_appendage("tail", "tailjoint", back, rng, [
+                   ("tailgeom", back, tail_end, f'size="0.05" {fr} density="500"')]),
+               _appendage("headbody", "neckjoint", front, rng, [
+                   (name, head_start, end, f'size="{r:g}" {fr} density="200"')
+                   for (name, end, r), head_start in zip(head, (front, head_site), strict=True)],
+                   [("head", head_site)])],
+        legs=[(0, 0), (0, 0)], foot=0.13,
+        motors=legs + [("tailjoint", tail_gear), ("neckjoint", 100)])
+
+
 def _walker_spec(name: str) -> dict:
     """Torso geoms and sites, appendages, legs (x, y), foot offset, motors (joint, gear)."""
     upright = [("torso_geom", (0, 0, 1.45), (0, 0, 1.05), 'size="0.05" friction="0.9"')]
@@ -262,34 +280,12 @@ def _walker_spec(name: str) -> dict:
                              foot=0.13, motors=[(j, 200) for j, _ in legs(1)]),
         "WalkerHalfHumanoid": dict(geoms=upright, legs=[(0, 0), (0, 0)], foot=0.13,
                                    motors=legs(2)),
-        "WalkerOstrich": dict(
-            geoms=[("torso_geom", (-0.2, 0, 1.0), (0.1, 0, 1.1),
-                    'size="0.05" friction="0.9" density="300"')],
-            parts=[_appendage("tail", "tailjoint", (-0.2, 0, 1.0), "-50 50", [
-                       ("tailgeom", (-0.2, 0, 1.0), (-0.5, 0, 1.0),
-                        'size="0.05" friction="0.9" density="500"')]),
-                   _appendage("headbody", "neckjoint", (0.1, 0, 1.1), "-50 50", [
-                       ("neck", (0.1, 0, 1.1), (0.2, 0, 1.55),
-                        'size="0.05" friction="0.9" density="200"'),
-                       ("head", (0.2, 0, 1.55), (0.3, 0, 1.45),
-                        'size="0.05" friction="0.9" density="200"')],
-                       [("head", (0.2, 0, 1.55))])],
-            legs=[(0, 0), (0, 0)], foot=0.13,
-            motors=legs(2) + [("tailjoint", 100), ("neckjoint", 100)]),
-        "WalkerKangaroo": dict(
-            geoms=[("torso_geom", (-0.3, 0, 1.0), (0.5, 0, 1.2),
-                    'size="0.05" friction="0.9" density="400"')],
-            parts=[_appendage("tail", "tailjoint", (-0.3, 0, 1.0), "-50 10", [
-                       ("tailgeom", (-0.3, 0, 1.0), (-0.6, 0, 0.2),
-                        'size="0.05" friction="0.9" density="500"')]),
-                   _appendage("headbody", "neckjoint", (0.5, 0, 1.2), "-50 10", [
-                       ("ear", (0.5, 0, 1.2), (0.4, 0, 1.3),
-                        'size="0.03" friction="0.9" density="200"'),
-                       ("mouth", (0.5, 0, 1.2), (0.65, 0, 1.2),
-                        'size="0.04" friction="0.9" density="200"')],
-                       [("head", (0.5, 0, 1.2))])],
-            legs=[(0, 0), (0, 0)], foot=0.13,
-            motors=legs(2) + [("tailjoint", 200), ("neckjoint", 100)]),
+        "WalkerOstrich": _tailed((-0.2, 0, 1.0), (0.1, 0, 1.1), 300, (-0.5, 0, 1.0), "-50 50",
+                                 [("neck", (0.2, 0, 1.55), 0.05), ("head", (0.3, 0, 1.45), 0.05)],
+                                 (0.2, 0, 1.55), tail_gear=100, legs=legs(2)),
+        "WalkerKangaroo": _tailed((-0.3, 0, 1.0), (0.5, 0, 1.2), 400, (-0.6, 0, 0.2), "-50 10",
+                                  [("ear", (0.4, 0, 1.3), 0.03), ("mouth", (0.65, 0, 1.2), 0.04)],
+                                  (0.5, 0, 1.2), tail_gear=200, legs=legs(2)),
         "WalkerWolf": dict(  # the release's WalkersHalfcheetah: two legs and a neck
             geoms=[("torso", (-0.5, 0, 1.05), (0.5, 0, 1.05), cheetah)],
             sites=[("front", (-0.5, 0, 1.05)), ("back", (0.5, 0, 1.05))],

@@ -194,7 +194,10 @@ class MjxEnv:
         raise NotImplementedError
 
     def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
-        raise NotImplementedError
+        """The episode's first ``mjx.Data`` (from ``sample_initial``) and its x progress."""
+        qpos, qvel = self.sample_initial(key)
+        data = self._data_from(qpos, qvel)
+        return data, self._x_progress(data)
 
     def _obs(self, data: mjx.Data) -> jax.Array:
         raise NotImplementedError

@@ -49,8 +49,3 @@ class Snake(MjxEnv):
             k1, (nq,), minval=-RESET_NOISE, maxval=RESET_NOISE)
         qvel = jax.random.uniform(k2, (nv,), minval=-RESET_NOISE, maxval=RESET_NOISE)
         return qpos, qvel
-
-    def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
-        qpos, qvel = self.sample_initial(key)
-        data = self._data_from(qpos, qvel)
-        return data, self._x_progress(data)

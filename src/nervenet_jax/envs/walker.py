@@ -82,8 +82,3 @@ class Walker(MjxEnv):
         else:
             qvel = jax.random.uniform(k2, (nv,), minval=-vel_noise, maxval=vel_noise)
         return qpos, qvel
-
-    def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
-        qpos, qvel = self.sample_initial(key)
-        data = self._data_from(qpos, qvel)
-        return data, self._x_progress(data)
