@@ -60,10 +60,10 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
 def test_nonfinite_physics_is_counted_and_reset_not_learned(quick_jit):
     """Physics that turns NaN in some steps: the env keeps the last finite state and ends the
     episode, the metrics count the steps, and every parameter stays finite."""
-    cfg = TrainConfig.from_flat(env="SnakeThree", model="nervenet", total_steps=2 * 8 * 8,
+    cfg = TrainConfig.from_flat(env="SnakeThree", model="mlp", total_steps=2 * 8 * 8,
                                 num_envs=8, unroll_length=8, num_minibatches=2,
-                                update_epochs=1, prop_steps=1, profile="fast",
-                                max_episode_steps=20, reset_pool=4)
+                                update_epochs=1, profile="fast", max_episode_steps=20,
+                                reset_pool=4)
     setup = factory.make_setup(cfg)
     clean = setup.env.physics_step
 

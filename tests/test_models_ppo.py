@@ -1,4 +1,5 @@
-"""Networks (padding invariance, variants) and PPO pieces (GAE, normaliser, loss)."""
+"""Networks (padding invariance, variants) and PPO pieces (GAE, normaliser, loss); each speed
+setting against the reference network: tests/test_perf.py."""
 
 from typing import NamedTuple
 
@@ -223,92 +224,6 @@ def test_normaliser_of_new_nodes_pools_their_kind():
     np.testing.assert_array_equal(np.asarray(same_body.var)[covered], var[covered])
 
 
-@pytest.mark.parametrize("spec", [
-    Spec(prop_steps=2, output="per_kind"),
-    Spec(prop_steps=2, message_passing="dense", value="gnn"),
-])
-def test_typed_matmuls_agree(spec):
-    """Every typed-matmul implementation computes the same network (segment and dense)."""
-    net = make("nervenet", graph.pad(SIX), spec)
-    params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
-    ref = net.apply(params, OBS)
-    for impl in models.TYPED_MATMULS[1:]:
-        other = make("nervenet", graph.pad(SIX), spec._replace(typed_matmul=impl))
-        for a, b in zip(other.apply(params, OBS), ref):
-            np.testing.assert_allclose(a, b, atol=2e-5)
-
-
-@pytest.mark.parametrize("model,spec", [
-    ("nervenet", Spec(prop_steps=2, output="per_kind", typed_matmul="group")),
-    ("nervenet", Spec(prop_steps=2, message_passing="dense", value="gnn")),
-    ("nervenet", Spec(aggregation="max", update="mlp", value="shared",
-                                typed_matmul="select")),
-    ("treenet", Spec(prop_steps=2, message_passing="dense", typed_matmul="stack")),
-])
-def test_node_major_layout_agrees(model, spec):
-    """layout='node' computes the same network as 'batch', over any leading batch shape."""
-    pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
-    net = make(model, pg, spec)
-    node = make(model, pg, spec._replace(layout="node"))
-    params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
-    obs = jnp.stack([OBS, -OBS])  # (2, 5, obs): two leading axes
-    for o in (obs, OBS[0]):
-        for a, b in zip(node.apply(params, o), net.apply(params, o), strict=True):
-            assert a.shape == b.shape
-            np.testing.assert_allclose(a, b, atol=2e-5)
-    with pytest.raises(ValueError, match="layout"):
-        make(model, pg, spec._replace(layout="nodes"))
-
-
-@pytest.mark.parametrize("model,direction,layout", [
-    ("nervenet", "undirected", "batch"), ("nervenet", "directed", "node"),
-    ("treenet", "directed", "batch"), ("treenet", "undirected", "node"),
-])
-def test_senders_message_passing_agrees_with_dense(model, direction, layout):
-    """message_passing='senders' (messages only from each edge type's senders) computes the
-    dense network and its gradients."""
-    pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
-    spec = Spec(prop_steps=2, message_passing="dense", edge_direction=direction,
-                          layout=layout, value="gnn")
-    dense = make(model, pg, spec)
-    senders = make(model, pg, spec._replace(message_passing="senders"))
-    _assert_same_network(senders, dense)
-
-
-def _assert_same_network(net: models.Network, ref: models.Network) -> None:
-    """``net`` gives ``ref``'s outputs and parameter gradients on shifted initial parameters."""
-    params = jax.tree_util.tree_map(lambda x: x + 0.05, ref.init(jax.random.PRNGKey(0)))
-    for a, b in zip(net.apply(params, OBS), ref.apply(params, OBS), strict=True):
-        np.testing.assert_allclose(a, b, atol=2e-5)
-
-    def grads(n):
-        return jax.grad(lambda p: sum(jnp.sum(jnp.sin(x)) for x in n.apply(p, OBS)))(params)
-
-    for a, b in zip(jax.tree_util.tree_leaves(grads(net)),
-                    jax.tree_util.tree_leaves(grads(ref)), strict=True):
-        np.testing.assert_allclose(a, b, atol=1e-4)
-
-
-@pytest.mark.parametrize("model,spec", [
-    ("nervenet", Spec(prop_steps=2, message_passing="senders", layout="node",
-                                edge_direction="directed", value="gnn", prop_loop="scan")),
-    ("treenet", Spec(prop_steps=3, aggregation="max", update="mlp", prop_loop="scan")),
-])
-def test_unrolled_propagation_agrees_with_the_scan(model, spec):
-    """prop_loop='unroll' (a Python loop over the steps, the default) computes the scan's
-    network and gradients; an unknown loop is refused by name."""
-    assert Spec().prop_loop == "unroll"
-    pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
-    scan = make(model, pg, spec)
-    unroll = make(model, pg, spec._replace(prop_loop="unroll"))
-    params = scan.init(jax.random.PRNGKey(0))
-    programs = [str(jax.make_jaxpr(net.apply)(params, OBS)) for net in (scan, unroll)]
-    assert "scan[" in programs[0] and "scan[" not in programs[1]
-    _assert_same_network(unroll, scan)
-    with pytest.raises(ValueError, match="prop-loop"):
-        make(model, pg, spec._replace(prop_loop="while"))
-
-
 def test_split_weight_gradient_agrees_with_the_plain_one():
     """weight_grad='split' (chunked weight-gradient reduction) gives autodiff's gradients,
     for plain and per-node (node-major) weights, under vmap, and chunks that tile the rows."""
@@ -335,30 +250,6 @@ def test_split_weight_gradient_agrees_with_the_plain_one():
                                    atol=1e-4)
     with pytest.raises(ValueError, match="weight_grad"):
         matmul_for("splitk")
-
-
-@pytest.mark.parametrize("model,spec", [
-    ("nervenet", Spec(prop_steps=2, message_passing="dense", layout="node")),
-    ("nervenet", Spec(prop_steps=1, layout="node", value="gnn")),
-    ("treenet", Spec(prop_steps=1, message_passing="dense")),
-    ("mlp", Spec()),
-])
-def test_split_weight_gradient_trains_the_same_network(model, spec):
-    pg = graph.pad(SIX_STAR if model == "treenet" else SIX)
-    net = make(model, pg, spec)
-    split = make(model, pg, spec._replace(weight_grad="split"))
-    params = net.init(jax.random.PRNGKey(0))
-    obs = jax.random.normal(jax.random.PRNGKey(2), (128, 4, pg.observation_size))  # 512 rows
-
-    def loss(p, network):
-        mean, log_std, value = network.apply(p, obs)
-        return jnp.sum(jnp.tanh(mean)) + jnp.sum(value ** 2) * 1e-2 + jnp.sum(log_std)
-
-    ref, got = jax.grad(loss)(params, net), jax.grad(loss)(params, split)
-    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
-        np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-4)
-    with pytest.raises(ValueError, match="weight-grad"):
-        make(model, pg, spec._replace(weight_grad="splitk"))
 
 
 def test_matmul_precision_names():

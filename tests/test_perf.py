@@ -11,6 +11,8 @@ import pytest
 from nervenet_jax import envs, factory, graph, models
 from nervenet_jax.config import PerfConfig, TrainConfig
 
+# cheaper compiles for programs run once (as conftest's quick_jit)
+QUICK_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 REFERENCE = PerfConfig(layout="batch", message_passing="segment", typed_matmul="gather",
                        weight_grad="dot", matmul_precision="float32", prop_loop="unroll")
 SETTINGS = [("layout", "node"), ("message_passing", "dense"), ("message_passing", "senders"),
@@ -35,7 +37,7 @@ def reference():
         net = models.make_network(model, g, cfg.network)  # perf None: models/nervenet.py
         params = jax.tree_util.tree_map(lambda x: x + 0.05, net.init(jax.random.PRNGKey(0)))
         obs = jax.random.normal(jax.random.PRNGKey(1), (3, 4, g.observation_size))
-        out[name] = (cfg, g, params, obs, net.apply(params, obs), _grads(net, params, obs))
+        out[name] = (cfg, g, params, obs, _apply(net, params, obs), _grads(net, params, obs))
     return out
 
 
@@ -44,7 +46,11 @@ def _grads(net: models.Network, params, obs):
         mean, log_std, value = net.apply(p, obs)
         return jnp.sum(jnp.tanh(mean)) + 1e-2 * jnp.sum(value ** 2) + jnp.sum(log_std)
 
-    return jax.grad(loss)(params)
+    return jax.jit(jax.grad(loss), compiler_options=QUICK_COMPILE)(params)
+
+
+def _apply(net: models.Network, params, obs):
+    return jax.jit(net.apply, compiler_options=QUICK_COMPILE)(params, obs)
 
 
 @pytest.mark.parametrize("name", list(NETWORKS))
@@ -53,12 +59,21 @@ def test_each_network_speed_setting_meets_the_reference(reference, name, field, 
     cfg, g, params, obs, ref_out, ref_grads = reference[name]
     perf = dataclasses.replace(REFERENCE, **{field: value})
     fast = models.make_network(cfg.network.model, g, cfg.network, perf)
-    for a, b in zip(fast.apply(params, obs), ref_out, strict=True):
+    out_tol, grad_tol = _tolerances(perf)
+    for a, b in zip(_apply(fast, params, obs), ref_out, strict=True):
         assert a.shape == b.shape
-        np.testing.assert_allclose(a, b, rtol=1e-4, atol=2e-5)
+        np.testing.assert_allclose(a, b, **out_tol)
     for a, b in zip(jax.tree_util.tree_leaves(_grads(fast, params, obs)),
                     jax.tree_util.tree_leaves(ref_grads), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(a, b, **grad_tol)
+
+
+def _tolerances(perf: PerfConfig) -> tuple[dict, dict]:
+    """Float32 rounding; a bf16x3 split keeps about 16 mantissa bits (on a GPU: measured up to
+    7e-4 relative on the outputs; a CPU computes float32 whatever the setting)."""
+    if perf.matmul_precision != "float32" and jax.default_backend() != "cpu":
+        return dict(rtol=5e-3, atol=5e-3), dict(rtol=5e-2, atol=5e-3)
+    return dict(rtol=1e-4, atol=2e-5), dict(rtol=1e-3, atol=1e-4)
 
 
 def test_the_default_perf_block_is_the_reference_network(reference):
@@ -67,8 +82,8 @@ def test_the_default_perf_block_is_the_reference_network(reference):
     cfg, g, params, obs, ref_out, _ = reference["nervenet"]
     shipped = PerfConfig(layout="node", message_passing="dense", matmul_precision="bf16x3")
     for perf in (PerfConfig(), shipped):
-        out = models.make_network("nervenet", g, cfg.network, perf).apply(params, obs)
-        np.testing.assert_allclose(out[0], ref_out[0], rtol=1e-4, atol=2e-5)
+        out = _apply(models.make_network("nervenet", g, cfg.network, perf), params, obs)
+        np.testing.assert_allclose(out[0], ref_out[0], **_tolerances(perf)[0])
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +100,7 @@ def test_batch_modes_step_the_same_states(snake, quick_jit):
         outs.append(quick_jit(lambda k, a, b=b: b.step(b.reset(k), a))(keys, actions))
     for a, c in zip(jax.tree_util.tree_leaves(outs[0]), jax.tree_util.tree_leaves(outs[1]),
                     strict=True):
-        np.testing.assert_allclose(a, c, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(a, c, rtol=1e-4, atol=1e-5)  # a GPU's vmap: 1.2e-5
 
 
 def test_a_reset_pool_holds_fresh_initial_states(snake, quick_jit):

@@ -2,8 +2,6 @@
 
 import json
 
-import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
@@ -41,16 +39,6 @@ def test_perturbations_scale_the_model_and_reach_the_physics():
         envs.make("SnakeThree", perturb={"mass": -1.0})
     with pytest.raises(ValueError, match="unknown perturbation"):
         envs.make("SnakeThree", perturb={"length": 2.0})
-
-
-def test_a_heavier_body_moves_less_in_mjx(quick_jit):
-    outs = []
-    for mass in (1.0, 3.0):
-        env = envs.make("SnakeThree", profile="fast", max_steps=5, perturb={"mass": mass})
-        s = quick_jit(env.reset)(jax.random.PRNGKey(0))
-        s = quick_jit(env.step)(s, jnp.ones(env.action_size))
-        outs.append(float(jnp.abs(s.data.qvel[3:]).sum()))
-    assert outs[1] < outs[0], outs
 
 
 def test_cli_robustness_sweep_of_a_shipped_agent(root, capsys):

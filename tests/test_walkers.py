@@ -3,6 +3,7 @@
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -83,6 +84,12 @@ def test_alive_bands_end_episodes(hopper):
     tilted = s.data.replace(qpos=s.data.qpos.at[2].set(0.5))  # rooty past 0.2 rad
     assert bool(step(s.replace(data=tilted), jnp.zeros(env.action_size)).terminated)
     assert not bool(step(s, jnp.zeros(env.action_size)).terminated)
-    wolf = envs.make("WalkerWolf")
-    assert wolf._terminated(wolf._data_from(jnp.asarray(wolf.mj_model.qpos0, jnp.float32),
-                                            jnp.zeros(wolf.mj_model.nv))) == jnp.bool_(False)
+    # the Wolf's band reads its sites (head tip above 1.2 m, torso ends above 0.7 m)
+    wolf = envs.make("WalkerWolf", profile="fast")
+    d = mujoco.MjData(wolf.mj_model)
+    mujoco.mj_forward(wolf.mj_model, d)
+    rest = SimpleNamespace(qpos=jnp.asarray(d.qpos), qvel=jnp.asarray(d.qvel),
+                           site_xpos=jnp.asarray(d.site_xpos))
+    assert not bool(wolf._terminated(rest))
+    fallen = SimpleNamespace(**dict(vars(rest), site_xpos=rest.site_xpos.at[2, 2].set(1.0)))
+    assert bool(wolf._terminated(fallen))
