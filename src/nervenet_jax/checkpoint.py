@@ -26,7 +26,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from nervenet_jax import factory
-from nervenet_jax import graph as graph_lib
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.ppo import OptimizerState, RunningStats
 
@@ -152,8 +151,7 @@ def load(path: str | os.PathLike) -> Checkpoint:
                          f"(this version reads formats {list(READABLE_FORMATS)}); upgrade "
                          "nervenet-jax")
     config = TrainConfig.from_dict(meta["config"])
-    graph = factory.agent_graph(config.env.name, config.network.model)
-    template = factory.network(config, graph_lib.pad(graph)).init(jax.random.PRNGKey(0))
+    template = factory.network(config, factory.padded_graph(config)).init(jax.random.PRNGKey(0))
     params = _fill(template, "params", arrays, file)
     stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
                             for k in RunningStats._fields})

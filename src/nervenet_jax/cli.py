@@ -104,10 +104,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise ValueError("--keep-snapshots keeps the periodic checkpoints: pass "
                          "--checkpoint-every N as well")
     stamp = time.strftime('%Y%m%d-%H%M%S')
-    out = Path(args.out or args.resume or f"runs/{cfg.env.name}-{cfg.network.model}-{stamp}")
+    bodies = cfg.env.names
+    out = Path(args.out or args.resume
+               or f"runs/{'+'.join(bodies)}-{cfg.network.model}-{stamp}")
     print(f"nervenet-jax train on {jax.devices()[0].device_kind} ({backend}), seeds {seeds}")
     print(json.dumps(cfg.to_dict(), indent=None))
-    print(f"{cfg.num_iterations} iterations of {cfg.steps_per_iteration} env steps per seed; "
+    per = f"per body ({len(bodies)} bodies) and seed" if cfg.env.multi else "per seed"
+    print(f"{cfg.num_iterations} iterations of {cfg.steps_per_iteration} env steps {per}; "
           f"writing {out}")
     bar = _progress(cfg.num_iterations * len(seeds), args.no_progress)
     latest: dict[int, float] = {}
@@ -139,7 +142,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if bar is not None:
         bar.close()
     finals = {s: round(v["final_return"], 2) for s, v in result["seeds"].items()}
-    total = cfg.num_iterations * cfg.steps_per_iteration * len(seeds)
+    total = cfg.num_iterations * cfg.steps_per_iteration * len(seeds) * len(bodies)
     print(f"done in {result['wall_s']:.1f} s ({total / result['wall_s']:.0f} env steps/s over "
           f"all seeds); final return by seed {finals}; best seed {result['best_seed']}")
     print(f"checkpoints: {out}/seed*/checkpoint.npz, best: {out}/best/checkpoint.npz")
@@ -184,6 +187,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         policy = evaluate.random_policy(args.env, args.profile or "faithful", args.max_steps)
     else:
         ckpt = checkpoint.load(args.checkpoint)
+        if ckpt.config.env.multi and not args.env:  # every body of a several-body checkpoint
+            results = {name: evaluate.evaluate(
+                evaluate.policy_for(ckpt, name, args.transfer, args.profile or "faithful",
+                                    args.max_steps),
+                args.episodes, args.deterministic, args.seed, backend=args.backend)
+                for name in ckpt.config.env.names}
+            if args.json:
+                print(json.dumps({"bodies": results, "reward_mean": float(
+                    sum(r["reward_mean"] for r in results.values()) / len(results))}))
+            else:
+                for result in results.values():
+                    _print_result(result, args.deterministic)
+            return 0
         policy = evaluate.policy_for(ckpt, args.env, args.transfer, args.profile or "faithful",
                                      args.max_steps)
     result = evaluate.evaluate(policy, args.episodes, args.deterministic, args.seed,
@@ -191,14 +207,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"{result['model']} on {result['env']} ({result['profile']} physics on "
-              f"{result['backend']}, "
-              f"{result['episodes']} episodes{', deterministic' if args.deterministic else ''})")
-        print(f"  reward   mean {result['reward_mean']:.1f}  std {result['reward_std']:.1f}  "
-              f"max {result['reward_max']:.1f}")
-        print(f"  distance mean {result['distance_mean']:.2f}  std {result['distance_std']:.2f}"
-              f"   length mean {result['length_mean']:.1f} steps")
+        _print_result(result, args.deterministic)
     return 0
+
+
+def _print_result(result: dict, deterministic: bool) -> None:
+    print(f"{result['model']} on {result['env']} ({result['profile']} physics on "
+          f"{result['backend']}, "
+          f"{result['episodes']} episodes{', deterministic' if deterministic else ''})")
+    print(f"  reward   mean {result['reward_mean']:.1f}  std {result['reward_std']:.1f}  "
+          f"max {result['reward_max']:.1f}")
+    print(f"  distance mean {result['distance_mean']:.2f}  std {result['distance_std']:.2f}"
+          f"   length mean {result['length_mean']:.1f} steps")
 
 
 def cmd_plot(args: argparse.Namespace) -> int:

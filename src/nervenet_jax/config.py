@@ -20,7 +20,7 @@ from nervenet_jax import envs, models
 
 LR_SCHEDULES = ("constant", "linear", "adaptive")
 OBS_NORMS = ("entry", "kind")
-TRAINABLE_MODELS = ("nervenet", "treenet", "mlp")
+TRAINABLE_MODELS = ("nervenet", "treenet", "mlp", "mlp-sharing", "mlp-aggregation")
 CONFIG_VERSION = 2
 
 
@@ -58,15 +58,29 @@ class EnvConfig:
     """What the agent is and where it lives."""
 
     name: str = dataclasses.field(default="CentipedeFour", metadata=_flag(
-        "env", "environment (nervenet-jax envs lists them)"))
+        "env", "environment (nervenet-jax envs lists them), or several separated by commas: "
+        "one policy trained on all of them in one program"))
     profile: str = dataclasses.field(default="faithful", metadata=_doc(
         "physics: faithful (RK4, MuJoCo's default solver) or fast (Euler, 4/8 iterations)"))
     max_episode_steps: int = dataclasses.field(default=1000, metadata=_doc("episode limit"))
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The bodies trained on: one, or several (``--env A,B,C``)."""
+        return tuple(x.strip() for x in self.name.split(","))
+
+    @property
+    def multi(self) -> bool:
+        """Whether one policy is trained on several bodies."""
+        return len(self.names) > 1
+
     def validate(self) -> None:
-        if self.name not in envs.names():
-            raise ValueError(f"--env: unknown environment {self.name!r}; known environments: "
-                             f"{', '.join(envs.names())}")
+        for name in self.names:
+            if name not in envs.names():
+                raise ValueError(f"--env: unknown environment {name!r}; known environments: "
+                                 f"{', '.join(envs.names())}")
+        if len(set(self.names)) != len(self.names):
+            raise ValueError(f"--env names a body twice ({self.name}); name each once")
         _one_of("env", "profile", self.profile, envs.PROFILES)
         _positive(self, "max_episode_steps")
 
@@ -76,7 +90,7 @@ class NetworkConfig:
     """The actor-critic (paper section 4.2) and its observation normaliser."""
 
     model: str = dataclasses.field(default="nervenet", metadata=_doc(
-        "nervenet, treenet or mlp"))
+        "nervenet, treenet or mlp; for several bodies also mlp-sharing or mlp-aggregation"))
     hidden: int = dataclasses.field(default=64, metadata=_doc("node state size"))
     kind_embed: int = dataclasses.field(default=32, metadata=_doc(
         "size of the learned kind embedding inside each node state"))
@@ -116,7 +130,7 @@ class NetworkConfig:
         _one_of("network", "obs_norm", self.obs_norm, OBS_NORMS)
         if not self.mlp_hidden or min(self.mlp_hidden) <= 0:
             raise ValueError(f"--mlp-hidden needs positive sizes, got {list(self.mlp_hidden)}")
-        if self.model != "mlp" and self.hidden <= self.kind_embed:
+        if self.model in models.GRAPH_MODELS and self.hidden <= self.kind_embed:
             raise ValueError(f"--hidden ({self.hidden}) must exceed --kind-embed "
                              f"({self.kind_embed})")
         if self.directed_kinds and self.edge_direction == "undirected":
@@ -167,8 +181,9 @@ class RunConfig:
     """How long, how wide, which seeds, how often to checkpoint."""
 
     total_steps: int = dataclasses.field(default=1_000_000, metadata=_doc(
-        "env steps per seed"))
-    num_envs: int = dataclasses.field(default=64, metadata=_doc("environments per seed"))
+        "env steps per seed (per body, for several)"))
+    num_envs: int = dataclasses.field(default=64, metadata=_doc(
+        "environments per seed (per body, for several)"))
     unroll_length: int = dataclasses.field(default=32, metadata=_doc(
         "steps per environment per iteration"))
     seeds: tuple[int, ...] = dataclasses.field(default=(0,), metadata=_doc(
@@ -331,6 +346,10 @@ class TrainConfig:
             raise ValueError(f"--value-warmup must be below the run's {self.num_iterations} "
                              f"iterations, got {self.ppo.value_warmup}: raise --total-steps "
                              "or lower it")
+        if self.env.multi and self.network.model == "mlp":
+            raise ValueError(f"--model mlp drives one body; for the {len(self.env.names)} "
+                             "bodies of --env use nervenet, treenet, mlp-sharing or "
+                             "mlp-aggregation")
         if self.ppo.direction_decay and self.network.edge_direction != "tied":
             raise ValueError("--direction-decay shrinks the differences of --edge-direction "
                              f"tied (it is {self.network.edge_direction}); set one or the other")

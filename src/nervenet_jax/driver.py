@@ -293,9 +293,10 @@ def run_training(config: TrainConfig, out: str | Path | None = None,
     if resume is not None:
         _check_resumable(config, setup, resume)
     batching = runs_batching()
-    writer = MetricsWriter(out_dir, seeds, spi, on_row, offsets, parallel=batching == "vmap",
-                           append=resume is not None)
-    graph = setup.graph.to_dict()
+    # steps/s counts the steps of every body; env_steps (and --total-steps) are per body
+    writer = MetricsWriter(out_dir, seeds, spi * len(setup.envs), on_row, offsets,
+                           parallel=batching == "vmap", append=resume is not None)
+    graph = ([g.to_dict() for g in setup.graphs] if setup.multi else setup.graph.to_dict())
     extra = {"resumed_from_steps": offsets} if resume else {}
     device = jax.devices()[0].device_kind
 

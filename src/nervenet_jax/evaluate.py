@@ -46,8 +46,10 @@ def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | No
     """
     cfg, model = ckpt.config, ckpt.config.network.model
     own = cfg.env.name
-    env_name = env_name or own
     profile = profile or cfg.env.profile
+    if cfg.env.multi:
+        return _several_bodies_policy(ckpt, env_name, transfer, profile, max_steps, perturb)
+    env_name = env_name or own
     src_graph = factory.agent_graph(own, model)
     src_padded = graph_lib.pad(src_graph)
     env = envs.make(env_name, profile=profile, max_steps=max_steps, perturb=perturb)
@@ -69,6 +71,55 @@ def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | No
                                     transfer or "mlpaa")
     stats = transfer_obs_stats(ckpt.obs_stats, src_graph, dst_graph)
     return Policy(env, net, params, stats, clip, model)
+
+
+def _several_bodies_policy(ckpt: Checkpoint, env_name: str | None, transfer: str | None,
+                           profile: str, max_steps: int,
+                           perturb: envs.Perturb | dict | None) -> Policy:
+    """A checkpoint of several bodies on one of them (its network for that body alone, exact),
+    or zero-shot on another body whose node kinds it knows (NerveNet, TreeNet)."""
+    cfg, model = ckpt.config, ckpt.config.network.model
+    bodies = cfg.env.names
+    if not env_name or env_name == cfg.env.name:
+        raise ValueError(f"the checkpoint drives {len(bodies)} bodies ({', '.join(bodies)}); "
+                         "name one with --env")
+    if transfer is not None:
+        raise ValueError("--transfer remaps an MLP trained on one body; a checkpoint of "
+                         "several bodies runs its own bodies as they are, and others zero-shot "
+                         "with nervenet or treenet")
+    graphs = factory.agent_graphs(cfg)
+    kinds = factory.padded_graph(cfg, graphs).kinds
+    single = cfg.replace(env=env_name)
+
+    def body(b: int) -> tuple[Any, RunningStats]:
+        """Body ``b``'s parameters and normaliser, cut to its own sizes."""
+        net = factory.network(single.replace(env=bodies[b]), graph_lib.pad(graphs[b],
+                                                                            kinds=kinds))
+        params = (models.body_params(ckpt.params, b) if model in models.MULTITASK_MLPS
+                  else ckpt.params)
+        params = models.pad_params(params, net.init(jax.random.PRNGKey(1)))
+        size = graphs[b].observation_size
+        stats = jax.tree_util.tree_map(lambda x: x[b], ckpt.obs_stats)
+        return params, RunningStats(stats.mean[:size], stats.var[:size], stats.count)
+
+    env = envs.make(env_name, profile=profile, max_steps=max_steps, perturb=perturb)
+    clip = cfg.network.obs_clip
+    if env_name in bodies:
+        b = bodies.index(env_name)
+        net = factory.network(single, graph_lib.pad(graphs[b], kinds=kinds))
+        return Policy(env, net, *body(b), clip, model)
+    if model not in models.GRAPH_MODELS:
+        raise ValueError(f"a {model} checkpoint has layers per body: it drives only its own "
+                         f"bodies ({', '.join(bodies)}); zero-shot needs nervenet or treenet")
+    dst = factory.agent_graph(env_name, model)
+    net = factory.network(single, graph_lib.pad(dst, kinds=kinds))  # new kinds: ValueError
+    # the source body: the one sharing most node kinds with the target (the first on ties)
+    b = max(range(len(bodies)), key=lambda i: (len(set(graphs[i].node_kinds)
+                                                   & set(dst.node_kinds)), -i))
+    params, stats = body(b)
+    params = models.transfer_params(model, params, net.init(jax.random.PRNGKey(1)), graphs[b],
+                                    dst)
+    return Policy(env, net, params, transfer_obs_stats(stats, graphs[b], dst), clip, model)
 
 
 def transfer_obs_stats(stats: RunningStats, src: graph_lib.AgentGraph,

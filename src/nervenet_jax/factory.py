@@ -1,6 +1,6 @@
-"""What a config builds: the agent graph, the network, the optimiser and, for training, the
-batched MJX env. Graph and network come from the C MuJoCo model alone, so loading or
-evaluating a checkpoint builds no MJX env and no trainer."""
+"""What a config builds: the agent graphs, the network, the optimiser and, for training, the
+batched MJX envs (one per body). Graphs and network come from the C MuJoCo models alone, so
+loading or evaluating a checkpoint builds no MJX env and no trainer."""
 
 from __future__ import annotations
 
@@ -19,6 +19,20 @@ def agent_graph(env_name: str, model: str) -> graph_lib.AgentGraph:
     return envs.agent_graph(env_name, star=model == "treenet")
 
 
+def agent_graphs(config: TrainConfig) -> tuple[graph_lib.AgentGraph, ...]:
+    """The graph of each body the config trains on."""
+    return tuple(agent_graph(n, config.network.model) for n in config.env.names)
+
+
+def padded_graph(config: TrainConfig,
+                 graphs: tuple[graph_lib.AgentGraph, ...] | None = None
+                 ) -> graph_lib.PaddedGraph:
+    """The config's bodies padded for its network: one graph, or several padded alike (a
+    leading axis of bodies) over the union of their node kinds."""
+    graphs = graphs or agent_graphs(config)
+    return graph_lib.pad(graphs if config.env.multi else graphs[0])
+
+
 def network(config: TrainConfig, padded: graph_lib.PaddedGraph) -> models.Network:
     """The config's actor-critic over ``padded``, computed as its ``perf`` block says."""
     return models.make_network(config.network.model, padded, config.network, config.perf)
@@ -30,23 +44,42 @@ def optimizer(config: TrainConfig) -> optax.GradientTransformation:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Setup:
-    """Everything static a training program closes over: env, graph and network."""
+    """Everything static a training program closes over: per body its env, graph and batched
+    env; the padded graph (of all bodies) and the network."""
 
     config: TrainConfig
-    env: envs.MjxEnv
-    graph: graph_lib.AgentGraph
+    envs: tuple[envs.MjxEnv, ...]
+    graphs: tuple[graph_lib.AgentGraph, ...]
     padded: graph_lib.PaddedGraph
     network: models.Network
-    batched: envs.Batched
+    batcheds: tuple[envs.Batched, ...]
+
+    @property
+    def multi(self) -> bool:
+        return len(self.envs) > 1
+
+    @property
+    def env(self) -> envs.MjxEnv:
+        """The (first) body's env."""
+        return self.envs[0]
+
+    @property
+    def graph(self) -> graph_lib.AgentGraph:
+        return self.graphs[0]
+
+    @property
+    def batched(self) -> envs.Batched:
+        return self.batcheds[0]
 
 
 def make_setup(config: TrainConfig) -> Setup:
-    """Validate ``config``; build its MJX env, graph and network."""
+    """Validate ``config``; build its MJX envs, graphs and network."""
     config.validate()
     e = config.env
-    env = envs.make(e.name, profile=e.profile, max_steps=e.max_episode_steps,
-                    rk4_loop=config.perf.rk4_loop)
-    graph = agent_graph(e.name, config.network.model)
-    padded = graph_lib.pad(graph)
-    batched = envs.Batched(envs.AutoReset(env), config.perf.batch_mode)
-    return Setup(config, env, graph, padded, network(config, padded), batched)
+    made = tuple(envs.make(n, profile=e.profile, max_steps=e.max_episode_steps,
+                           rk4_loop=config.perf.rk4_loop) for n in e.names)
+    graphs = tuple(env.graph if config.network.model != "treenet"
+                   else agent_graph(env.name, "treenet") for env in made)
+    padded = padded_graph(config, graphs)
+    batcheds = tuple(envs.Batched(envs.AutoReset(env), config.perf.batch_mode) for env in made)
+    return Setup(config, made, graphs, padded, network(config, padded), batcheds)

@@ -17,17 +17,13 @@ import jax
 import jax.numpy as jnp
 
 from nervenet_jax import envs, factory
-from nervenet_jax import graph as graph_lib
+from nervenet_jax.bodies import BodySet
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.models import distribution
 from nervenet_jax.ppo import (
     OptimizerState,
     RunningStats,
     gae,
-    init_stats,
-    normalize,
-    pool_stats,
-    update_stats,
 )
 from nervenet_jax.ppo.losses import Batch
 from nervenet_jax.ppo.update import in_value_warmup, make_sgd
@@ -240,48 +236,56 @@ def make_chunked(config: TrainConfig, length: int, setup: factory.Setup | None =
 def make_program(config: TrainConfig, callback: MetricsCallback | None = None,
                  setup: factory.Setup | None = None, on_params: ParamsCallback | None = None,
                  ) -> Program:
-    """The start, iteration and snapshot of a run (``make_train``'s arguments)."""
-    setup = setup or factory.make_setup(config)
-    cfg, net, benv = setup.config, setup.network, setup.batched
-    act_mask = setup.padded.act_mask.astype(jnp.float32)
-    n_act, n_envs, n_iter = setup.env.action_size, cfg.run.num_envs, cfg.num_iterations
-    optimizer = factory.optimizer(cfg)
+    """The start, iteration and snapshot of a run (``make_train``'s arguments).
 
-    groups = (graph_lib.observation_groups(setup.graph, setup.padded.observation_size)
-              if cfg.network.obs_norm == "kind" else None)
+    With several bodies (``--env A,B,C``) every iteration rolls out ``num_envs`` envs of each
+    body and updates the one policy on equal shares of every body's steps: each minibatch
+    holds as many steps of each body, the loss is the mean of the bodies' PPO losses, so its
+    gradient is the mean of their gradients (paper appendix A.4).
+    """
+    setup = setup or factory.make_setup(config)
+    cfg, net = setup.config, setup.network
+    bodies = BodySet.from_setup(setup, pooled=cfg.network.obs_norm == "kind")
+    act_mask = setup.padded.act_mask.astype(jnp.float32)
+    step_mask = act_mask[:, None, :] if bodies.multi else act_mask  # against (B, n, A)
+    n_envs, n_iter = cfg.run.num_envs, cfg.num_iterations
+    optimizer = factory.optimizer(cfg)
 
     def observe(stats: RunningStats, obs: jax.Array) -> jax.Array:
         if not cfg.network.normalize_observations:
             return obs
-        return normalize(stats, obs, cfg.network.obs_clip)
-
-    def absorb(stats: RunningStats, obs: jax.Array) -> RunningStats:
-        stats = update_stats(stats, obs)
-        return stats if groups is None else pool_stats(stats, groups)
+        return bodies.normalize(stats, obs, cfg.network.obs_clip)
 
     def policy_step(params, stats, obs, key):
         norm_obs = observe(stats, obs)
         mean, log_std, value = net.apply(params, norm_obs)
         action = distribution.sample(key, mean, log_std)
-        return norm_obs, action, distribution.log_prob(action, mean, log_std, act_mask), mean, \
+        return norm_obs, action, distribution.log_prob(action, mean, log_std, step_mask), mean, \
             log_std, value
 
     def rollout(ts: TrainState, pool: Any) -> tuple[TrainState, Transition]:
         def step(carry, _):
             env_state, key = carry
             key, k_act = jax.random.split(key)
-            obs = env_state.obs
+            obs = bodies.obs(env_state)
             with jax.named_scope("policy"):
                 norm_obs, action, logp, mean, log_std, value = policy_step(
                     ts.params, ts.obs_stats, obs, k_act)
             with jax.named_scope("env_step"):
-                nxt = benv.step(env_state, action[..., :n_act], pool)
-            ep = nxt.info["episode"]
+                nxt = bodies.step(env_state, action, pool)
+
+            def field(f):
+                return bodies.gather(nxt, f)
+
             tr = Transition(obs, norm_obs, action, logp, mean, log_std, value,
-                            nxt.reward * cfg.ppo.reward_scale, nxt.done.astype(jnp.float32),
-                            nxt.terminated.astype(jnp.float32), nxt.info["final_obs"],
-                            ep["return"], ep["length"], ep["distance"],
-                            nxt.metrics["nonfinite"])
+                            field(lambda s: s.reward) * cfg.ppo.reward_scale,
+                            field(lambda s: s.done.astype(jnp.float32)),
+                            field(lambda s: s.terminated.astype(jnp.float32)),
+                            bodies.gather(nxt, lambda s: s.info["final_obs"], observation=True),
+                            field(lambda s: s.info["episode"]["return"]),
+                            field(lambda s: s.info["episode"]["length"]),
+                            field(lambda s: s.info["episode"]["distance"]),
+                            field(lambda s: s.metrics["nonfinite"]))
             return (nxt, key), tr
 
         (env_state, key), traj = jax.lax.scan(step, (ts.env_state, ts.key), None,
@@ -325,11 +329,11 @@ def make_program(config: TrainConfig, callback: MetricsCallback | None = None,
     def iteration(ts: TrainState, hyper: Hyper, pool: Any) -> tuple[TrainState, dict]:
         ts, traj = rollout(ts, pool)
         with jax.named_scope("bootstrap_value"):
-            _, _, next_values = net.apply(ts.params, observe(ts.obs_stats, traj.final_obs))
+            next_values = bodies.values(net, ts.params, observe(ts.obs_stats, traj.final_obs))
         with jax.named_scope("gae"):
             adv, targets = gae(traj.reward, traj.value, next_values, traj.terminated, traj.done,
                                cfg.ppo.gamma, cfg.ppo.gae_lambda)
-        flat = lambda x: x.reshape((-1,) + x.shape[2:])  # noqa: E731
+        flat = bodies.to_batch
         batch = Batch(flat(traj.norm_obs), flat(traj.action), flat(traj.log_prob),
                       flat(traj.mean), flat(traj.log_std), flat(adv), flat(targets))
         ts, info = sgd(ts, batch, hyper)
@@ -337,12 +341,16 @@ def make_program(config: TrainConfig, callback: MetricsCallback | None = None,
         ts = adapt(ts, info["kl"], hyper)
         if cfg.network.normalize_observations:
             with jax.named_scope("obs_stats"):
-                ts = ts._replace(obs_stats=absorb(ts.obs_stats, traj.obs))
+                ts = ts._replace(obs_stats=bodies.absorb(ts.obs_stats, traj.obs))
         ts = ts._replace(iteration=ts.iteration + 1)
         metrics = dict(info, **_episode_metrics(traj), learning_rate=lr_used,
                        kl_coef=ts.kl_coef, env_steps=ts.iteration * cfg.steps_per_iteration,
                        mean_reward=jnp.mean(traj.reward) / cfg.ppo.reward_scale,
                        nonfinite=jnp.sum(traj.nonfinite))
+        if bodies.multi:  # each body's, and the mean of the bodies' returns
+            metrics.update(_body_metrics(traj, bodies.names, cfg.ppo.reward_scale))
+            metrics["episode_return"] = jnp.nanmean(jnp.stack(
+                [metrics[f"{name}/episode_return"] for name in bodies.names]))
         if callback is not None:
             jax.debug.callback(_host_callback(callback), hyper.run, ts.iteration, metrics)
         return ts, metrics
@@ -354,9 +362,9 @@ def make_program(config: TrainConfig, callback: MetricsCallback | None = None,
         k_init, k_env, k_train = jax.random.split(key, 3)
         params = net.init(k_init) if init is None else init.params
         with jax.named_scope("begin"):
-            env_state, pool = benv.begin(k_env, n_envs, cfg.perf.reset_pool)
+            env_state, pool = bodies.begin(k_env, n_envs, cfg.perf.reset_pool)
         opt_state = optimizer.init(params)
-        ts = TrainState(params, opt_state, init_stats(setup.padded.observation_size), env_state,
+        ts = TrainState(params, opt_state, bodies.init_stats(), env_state,
                         k_train, jnp.float32(cfg.ppo.kl_coef), jnp.float32(hyper.learning_rate),
                         jnp.int32(0))
         if init is not None:
@@ -365,10 +373,22 @@ def make_program(config: TrainConfig, callback: MetricsCallback | None = None,
                 ts = ts._replace(opt_state=init.optimizer.opt_state, lr=init.optimizer.lr,
                                  kl_coef=init.optimizer.kl_coef)
         elif cfg.network.normalize_observations:
-            ts = ts._replace(obs_stats=absorb(ts.obs_stats, env_state.obs))
+            ts = ts._replace(obs_stats=bodies.absorb(ts.obs_stats, bodies.obs(env_state), 0))
         return ts, pool
 
     return Program(start, iteration, snapshot, n_iter)
+
+
+def _body_metrics(traj: Transition, names: tuple[str, ...], reward_scale: float
+                  ) -> dict[str, jax.Array]:
+    """``<body>/<metric>`` of every body of a several-body rollout (``(T, B, n)`` fields)."""
+    out = {}
+    for b, name in enumerate(names):
+        part = jax.tree_util.tree_map(lambda x, b=b: x[:, b], traj)
+        for key, value in _episode_metrics(part).items():
+            out[f"{name}/{key}"] = value
+        out[f"{name}/mean_reward"] = jnp.mean(part.reward) / reward_scale
+    return out
 
 
 def _episode_metrics(traj: Transition) -> dict[str, jax.Array]:

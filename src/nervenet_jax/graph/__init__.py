@@ -13,8 +13,17 @@ from nervenet_jax.graph.agent import (
     kind_of,
     load_model,
 )
-from nervenet_jax.graph.padded import PaddedGraph, observation_groups, pad, pad_observation
+from nervenet_jax.graph.padded import (
+    PaddedGraph,
+    observation_groups,
+    pad,
+    pad_observation,
+    split_states,
+    union,
+    union_observation,
+)
 
 __all__ = ["EDGE_TYPES", "NODE_TYPES", "ROOT_KIND", "SUPER_KIND", "AgentGraph", "ObsSpec",
            "PaddedGraph", "edge_type_id", "from_mjcf", "kind_of", "load_model",
-           "observation_groups", "pad", "pad_observation"]
+           "observation_groups", "pad", "pad_observation", "split_states", "union",
+           "union_observation"]

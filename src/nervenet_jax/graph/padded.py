@@ -39,6 +39,11 @@ class PaddedGraph:
     observation_size: int = struct.field(pytree_node=False, default=0)
 
     @property
+    def bodies(self) -> int:
+        """How many graphs a batched ``PaddedGraph`` holds; 0 for a single graph."""
+        return int(self.node_mask.shape[0]) if self.node_mask.ndim == 2 else 0
+
+    @property
     def num_nodes(self) -> int:
         return int(self.node_mask.shape[-1])
 
@@ -167,6 +172,45 @@ def pad(
         arrays = {key: v[0] for key, v in arrays.items()}
     return PaddedGraph(**{key: jnp.asarray(v) for key, v in arrays.items()}, kinds=vocab,
                        observation_size=o)
+
+
+def union(g: PaddedGraph) -> PaddedGraph:
+    """The B graphs of a batched ``PaddedGraph`` as one unbatched graph of B disjoint parts.
+
+    Graph ``b``'s nodes, edges and actions come ``b``-th (B * N nodes, B * E edges, B * A
+    actions) and its observation entries are entries ``b * O .. (b + 1) * O - 1`` of a flat
+    observation of B * O entries (``union_observation``). Message passing on the union gives
+    each part the node states it gets alone, so one network pass serves every body.
+    """
+    if g.node_mask.ndim != 2:
+        raise ValueError("union takes a batched PaddedGraph (pad a list of graphs)")
+    b, n, o = g.node_mask.shape[0], g.num_nodes, g.observation_size
+    node_off = (jnp.arange(b, dtype=jnp.int32) * n)[:, None]
+    obs_off = (jnp.arange(b, dtype=jnp.int32) * o)[:, None, None]
+
+    def flat(x: jnp.ndarray) -> jnp.ndarray:
+        return x.reshape((-1,) + x.shape[2:])
+
+    return PaddedGraph(
+        node_mask=flat(g.node_mask), node_type=flat(g.node_type), node_kind=flat(g.node_kind),
+        senders=flat(g.senders + node_off), receivers=flat(g.receivers + node_off),
+        edge_mask=flat(g.edge_mask), edge_type=flat(g.edge_type), edge_up=flat(g.edge_up),
+        obs_index=flat(g.obs_index + obs_off), obs_mask=flat(g.obs_mask),
+        act_node=flat(g.act_node + node_off), act_slot=flat(g.act_slot),
+        act_kind=flat(g.act_kind), act_mask=flat(g.act_mask), kinds=g.kinds,
+        observation_size=b * o)
+
+
+def union_observation(obs: jnp.ndarray) -> jnp.ndarray:
+    """Per-body observations ``(B, ..., O)`` as the union graph's ``(..., B * O)``."""
+    moved = jnp.moveaxis(obs, 0, -2)
+    return moved.reshape(moved.shape[:-2] + (-1,))
+
+
+def split_states(h: jnp.ndarray, bodies: int) -> jnp.ndarray:
+    """The union graph's node states ``(..., B * N, H)`` as ``(B, ..., N, H)``."""
+    h = h.reshape(h.shape[:-2] + (bodies, -1, h.shape[-1]))
+    return jnp.moveaxis(h, -3, 0)
 
 
 def observation_groups(graph: AgentGraph, size: int | None = None) -> np.ndarray:

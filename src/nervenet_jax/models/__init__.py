@@ -19,47 +19,62 @@ from nervenet_jax.models.kernels import (
     WEIGHT_GRADS,
 )
 from nervenet_jax.models.layers import Network, Params
-from nervenet_jax.models.mlp import make_mlp, make_random
-from nervenet_jax.models.nervenet import directed, gnn_states, make_nervenet
+from nervenet_jax.models.mlp import body_params, make_mlp, make_multitask_mlp, make_random
+from nervenet_jax.models.multi import multi_graph_network
+from nervenet_jax.models.nervenet import directed, gnn_states, graph_network, nervenet_parts
 from nervenet_jax.models.transfer import TRANSFER_MODES, pad_params, transfer_params
-from nervenet_jax.models.treenet import make_treenet
+from nervenet_jax.models.treenet import treenet_parts
 
-MODELS = ("nervenet", "treenet", "mlp", "random")
+MODELS = ("nervenet", "treenet", "mlp", "mlp-sharing", "mlp-aggregation", "random")
+# Models whose weights are shared across bodies (per node type, edge type and kind)
+GRAPH_MODELS = ("nervenet", "treenet")
+# Models with layers of their own per body (the paper's multi-task MLP baselines)
+MULTITASK_MLPS = ("mlp-sharing", "mlp-aggregation")
 VALUE_MODES = ("mlp", "gnn", "shared")  # NerveNet-MLP, NerveNet-2, NerveNet-1
 AGGREGATIONS = ("mean", "sum", "max")
 UPDATES = ("gru", "mlp")
 OUTPUT_MODES = ("shared", "per_kind")
 EDGE_DIRECTIONS = ("undirected", "directed", "tied")
 
-__all__ = ["AGGREGATIONS", "EDGE_DIRECTIONS", "LAYOUTS", "MATMUL_PRECISIONS", "MESSAGE_PASSING",
-           "MODELS", "OUTPUT_MODES", "PROP_LOOPS", "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES",
-           "VALUE_MODES", "WEIGHT_GRADS", "Network", "Params", "make_network", "pad_params",
-           "transfer_params"]
+__all__ = ["AGGREGATIONS", "EDGE_DIRECTIONS", "GRAPH_MODELS", "LAYOUTS", "MATMUL_PRECISIONS",
+           "MESSAGE_PASSING", "MODELS", "MULTITASK_MLPS", "OUTPUT_MODES", "PROP_LOOPS",
+           "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES", "VALUE_MODES", "WEIGHT_GRADS", "Network",
+           "Params", "body_params", "make_network", "pad_params", "transfer_params"]
 
 
 def make_network(model: str, graph: PaddedGraph, net, perf=None) -> Network:
-    """The actor-critic ``model`` (one of ``MODELS``) over one padded ``graph``.
+    """The actor-critic ``model`` (one of ``MODELS``) over a padded ``graph``.
 
     ``net`` is a ``config.NetworkConfig`` (what the network is); ``perf`` a
     ``config.PerfConfig`` (how fast it is computed; None: the reference path of
-    ``models/nervenet.py``, in float32).
+    ``models/nervenet.py``, in float32). A batched ``graph`` (several bodies padded alike,
+    ``graph.pad([...])``) gives one network for all of them (``Network.bodies``): NerveNet and
+    TreeNet on the union of the graphs (``models/multi.py``), the multi-task MLPs with layers
+    per body.
     """
     if model not in MODELS:
         raise ValueError(f"unknown model {model!r}; choose one of {list(MODELS)}")
-    if graph.node_mask.ndim != 1:
-        raise ValueError("make_network takes one (unbatched) PaddedGraph; use graph.index(i)")
+    if graph.node_mask.ndim not in (1, 2):
+        raise ValueError("make_network takes a PaddedGraph of one body or of several")
+    if graph.bodies and model in ("mlp", "random"):
+        raise ValueError(f"the {model} model drives one body; for several bodies use one of "
+                         f"{list(GRAPH_MODELS + MULTITASK_MLPS)}")
     matmul = kernels.matmul_for("dot" if perf is None else perf.weight_grad)
     core = gnn_states if perf is None else kernels.make_core(perf)
     if model == "random":
         return make_random(graph)
     if model == "mlp":
         network = make_mlp(graph, tuple(net.mlp_hidden), matmul)
+    elif model in MULTITASK_MLPS:
+        network = make_multitask_mlp(graph, tuple(net.mlp_hidden), matmul,
+                                     aggregate=model == "mlp-aggregation")
     else:
         if net.hidden <= net.kind_embed:
             raise ValueError(f"hidden ({net.hidden}) must exceed kind_embed ({net.kind_embed})")
         graph.message_up(directed(net))  # raises now on a directed kind the graph lacks
-        make = make_treenet if model == "treenet" else make_nervenet
-        network = make(graph, net, core, matmul)
+        parts = (treenet_parts if model == "treenet" else nervenet_parts)(graph, net, matmul)
+        build = multi_graph_network if graph.bodies else graph_network
+        network = build(parts, graph, net, core, model)
     precision = kernels.precision_of(perf.matmul_precision if perf is not None else "float32")
 
     def apply(params: Params, obs: jax.Array):

@@ -16,12 +16,14 @@ Matmul = Callable[[jax.Array, jax.Array], jax.Array]
 class Network(NamedTuple):
     """An actor-critic: ``init(key) -> params``; ``apply(params, obs) -> (mean, log_std, v)``
     for normalised flat observations ``(..., observation_size)``; ``mean`` and ``log_std`` have
-    the graph's (padded) action size, padded actions being zero."""
+    the graph's (padded) action size, padded actions being zero. A network of several
+    ``bodies`` takes and gives a leading axis of bodies."""
 
     init: Callable[[jax.Array], Params]
     apply: Callable[[Params, jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
     model: str
     uniform: bool = False  # the Random baseline: sample actions uniformly in [-1, 1]
+    bodies: int = 0  # B > 0: one network for B bodies, ``apply`` over ``(B, ..., O)``
 
 
 def dense_init(key: jax.Array, n_in: int, n_out: int, scale: float = 1.0,

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from nervenet_jax.graph import PaddedGraph
-from nervenet_jax.models.layers import Matmul, Network, Params, mlp, mlp_init
+from nervenet_jax.models.layers import Matmul, Network, Params, dense_init, mlp, mlp_init
 
 
 def make_mlp(g: PaddedGraph, hidden: tuple[int, ...] = (64, 64),
@@ -42,3 +42,81 @@ def make_random(g: PaddedGraph) -> Network:
         return jnp.zeros(shape), jnp.broadcast_to(p["log_std"], shape), jnp.zeros(obs.shape[:-1])
 
     return Network(init, apply, "random", uniform=True)
+
+
+def _per_body(layer: Params, x: jax.Array) -> jax.Array:
+    """Body ``b``'s rows ``x[b]`` (``(B, ..., in)``) through its own weights ``w[b]``."""
+    b = layer["b"].reshape(layer["b"].shape[:1] + (1,) * (x.ndim - 2) + layer["b"].shape[1:])
+    return jnp.einsum("b...i,bio->b...o", x, layer["w"]) + b
+
+
+def make_multitask_mlp(g: PaddedGraph, hidden: tuple[int, ...] = (64, 64),
+                       matmul: Matmul = jnp.matmul, aggregate: bool = False) -> Network:
+    """The paper's multi-task MLP baselines (section 5.3) over the bodies of ``g``.
+
+    ``mlp-sharing``: each body its own input and output layers, the hidden layers between
+    them shared. ``mlp-aggregation`` (``aggregate``): the input layer shared too, as the paper
+    writes it: each observation entry times one learned hidden-size vector, the products
+    summed, so the input no longer depends on the body's size (nor on which entry is which).
+    The policy and the value are two such MLPs; the log-std is per body and action.
+    ``g`` batched (B bodies): ``apply`` takes ``(B, ..., observation_size)``; one graph: as
+    every single-body network, ``(..., observation_size)``.
+    """
+    bodies = max(g.bodies, 1)
+    n_obs, n_act = g.observation_size, g.num_actions
+    act_mask = g.act_mask.astype(jnp.float32).reshape(bodies, n_act)
+
+    def stacked(key: jax.Array, n_in: int, n_out: int, scale: float) -> Params:
+        keys = jax.random.split(key, bodies)
+        layers = [dense_init(k, n_in, n_out, scale) for k in keys]
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *layers)
+
+    def tower(key: jax.Array, n_out: int, out_scale: float) -> Params:
+        k_in, k_mid, k_out = jax.random.split(key, 3)
+        first = (dense_init(k_in, 1, hidden[0], 2 ** 0.5) if aggregate
+                 else stacked(k_in, n_obs, hidden[0], 2 ** 0.5))
+        between = mlp_init(k_mid, list(hidden), 2 ** 0.5) if len(hidden) > 1 else []
+        return {"input": first, "hidden": between,
+                "output": stacked(k_out, hidden[-1], n_out, out_scale)}
+
+    def run(p: Params, x: jax.Array) -> jax.Array:
+        if aggregate:
+            x = jnp.sum(x, axis=-1, keepdims=True) @ p["input"]["w"] + p["input"]["b"]
+        else:
+            x = _per_body(p["input"], x)
+        x = jnp.tanh(x)
+        for layer in p["hidden"]:
+            x = jnp.tanh(matmul(x, layer["w"]) + layer["b"])
+        return _per_body(p["output"], x)
+
+    def init(key: jax.Array) -> Params:
+        k_pi, k_v = jax.random.split(key)
+        return {"policy": tower(k_pi, n_act, 0.01), "log_std": jnp.zeros((bodies, n_act)),
+                "value": tower(k_v, 1, 1.0)}
+
+    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        x = obs if g.bodies else obs[None]
+        mask = act_mask.reshape((bodies,) + (1,) * (x.ndim - 2) + (n_act,))
+        mean = run(p["policy"], x) * mask
+        log_std = jnp.broadcast_to(p["log_std"].reshape(mask.shape) * mask, mean.shape)
+        value = run(p["value"], x)[..., 0]
+        return (mean, log_std, value) if g.bodies else (mean[0], log_std[0], value[0])
+
+    return Network(init, apply, "mlp-aggregation" if aggregate else "mlp-sharing",
+                   bodies=g.bodies)
+
+
+def body_params(params: Params, body: int) -> Params:
+    """The layers of body ``body`` of a multi-task MLP's parameters (its per-body leaves cut to
+    a body axis of one), for the network of that body alone."""
+    def cut(x: jax.Array) -> jax.Array:
+        return x[body:body + 1]
+
+    def tower(t: Params) -> Params:
+        first = t["input"] if t["input"]["w"].ndim == 2 else jax.tree_util.tree_map(
+            cut, t["input"])  # mlp-aggregation's input is shared
+        return {"input": first, "hidden": t["hidden"],
+                "output": jax.tree_util.tree_map(cut, t["output"])}
+
+    return {"policy": tower(params["policy"]), "log_std": cut(params["log_std"]),
+            "value": tower(params["value"])}

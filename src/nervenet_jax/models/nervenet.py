@@ -24,6 +24,7 @@ Parameters are nested dicts of arrays; ``models/kernels.py`` computes step 1-5 f
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -141,22 +142,38 @@ def value_init(key: jax.Array, g: PaddedGraph, net) -> Params:
     return head
 
 
-def value_apply(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array, net, core: Core,
-                matmul: Matmul) -> jax.Array:
-    """V(obs); ``h`` are the policy's node states (shared by NerveNet-1)."""
+def value_states(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array, net,
+                 core: Core) -> jax.Array | None:
+    """The node states the value reads: the policy's (NerveNet-1), a second graph network's
+    (NerveNet-2), or none (NerveNet-MLP reads the flat observation)."""
+    if net.value == "mlp":
+        return None
+    return core(p["gnn"], g, obs, net) if net.value == "gnn" else h
+
+
+def value_head(p: Params, g: PaddedGraph, obs: jax.Array, hv: jax.Array | None, net,
+               matmul: Matmul) -> jax.Array:
+    """V(obs) from the flat observation (NerveNet-MLP) or the mean of the states ``hv``."""
     if net.value == "mlp":
         return mlp(p["mlp"], obs, matmul)[..., 0]
-    if net.value == "gnn":
-        h = core(p["gnn"], g, obs, net)
-    return mlp(p["head"], node_mean(h, g), matmul)[..., 0]
+    return mlp(p["head"], node_mean(hv, g), matmul)[..., 0]
 
 
-def make_nervenet(g: PaddedGraph, net, core: Core = gnn_states,
-                  matmul: Matmul = jnp.matmul) -> Network:
-    """The NerveNet actor-critic on graph ``g``; ``core`` computes the node states."""
+class GraphParts(NamedTuple):
+    """A graph-network actor-critic cut where several bodies share one pass of message
+    passing (``models/multi.py``): ``init(key)``, and ``heads(p, g, obs, h, hv) -> (mean,
+    log_std, value)`` from the node states ``h`` of the policy and ``hv`` of the value
+    (``value_states``). ``heads`` reads ``g`` only as arrays, so it can be vmapped over the
+    bodies of a batched graph."""
+
+    init: Callable[[jax.Array], Params]
+    heads: Callable[..., tuple[jax.Array, jax.Array, jax.Array]]
+
+
+def nervenet_parts(g: PaddedGraph, net, matmul: Matmul = jnp.matmul) -> GraphParts:
+    """NerveNet's parameters and output model (per actuated node, paper 4.2.3) on ``g``
+    (one graph, or several padded alike)."""
     slots, n_kinds = g.max_slots, len(g.kinds)
-    act_mask = g.act_mask.astype(jnp.float32)
-    slot = jax.nn.one_hot(g.act_slot, slots)
 
     def init(key: jax.Array) -> Params:
         k_gnn, k_out, k_val = jax.random.split(key, 3)
@@ -166,15 +183,32 @@ def make_nervenet(g: PaddedGraph, net, core: Core = gnn_states,
                 "log_std": jnp.zeros(n_kinds),
                 "value": value_init(k_val, g, net)}
 
-    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        h = core(p["gnn"], g, obs, net)
+    def heads(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array, hv: jax.Array | None):
+        act_mask = g.act_mask.astype(h.dtype)
         x = h[..., g.act_node, :]  # the actuated nodes' states, one row per action
         for i, layer in enumerate(p["output"]):
             x = typed(layer, x, g.act_kind) if net.output == "per_kind" else \
                 matmul(x, layer["w"]) + layer["b"]
             x = jnp.tanh(x) if i < len(p["output"]) - 1 else x
+        slot = jax.nn.one_hot(g.act_slot, slots, dtype=x.dtype)
         mean = jnp.sum(x * slot, axis=-1) * act_mask  # each action's slot of its node
         log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
-        return mean, log_std, value_apply(p["value"], g, obs, h, net, core, matmul)
+        return mean, log_std, value_head(p["value"], g, obs, hv, net, matmul)
 
-    return Network(init, apply, "nervenet")
+    return GraphParts(init, heads)
+
+
+def graph_network(parts: GraphParts, g: PaddedGraph, net, core: Core, model: str) -> Network:
+    """The actor-critic of ``parts`` on the single graph ``g``, node states from ``core``."""
+
+    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        h = core(p["gnn"], g, obs, net)
+        return parts.heads(p, g, obs, h, value_states(p["value"], g, obs, h, net, core))
+
+    return Network(parts.init, apply, model)
+
+
+def make_nervenet(g: PaddedGraph, net, core: Core = gnn_states,
+                  matmul: Matmul = jnp.matmul) -> Network:
+    """The NerveNet actor-critic on graph ``g``; ``core`` computes the node states."""
+    return graph_network(nervenet_parts(g, net, matmul), g, net, core, "nervenet")

@@ -5,20 +5,26 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from nervenet_jax.graph import SUPER_KIND, PaddedGraph
 from nervenet_jax.models.layers import Matmul, Network, Params, mlp, mlp_init
-from nervenet_jax.models.nervenet import Core, gnn_init, gnn_states, value_apply, value_init
+from nervenet_jax.models.nervenet import (
+    Core,
+    GraphParts,
+    gnn_init,
+    gnn_states,
+    graph_network,
+    value_head,
+    value_init,
+)
 
 
-def make_treenet(g: PaddedGraph, net, core: Core = gnn_states,
-                 matmul: Matmul = jnp.matmul) -> Network:
-    """The TreeNet actor-critic on the star graph ``g`` (``graph.from_mjcf(..., star=True)``)."""
+def treenet_parts(g: PaddedGraph, net, matmul: Matmul = jnp.matmul) -> GraphParts:
+    """TreeNet's parameters and output (one MLP of the super node's state to every action) on
+    the star graph ``g`` (one graph, or several padded alike)."""
     if SUPER_KIND not in g.kinds:
         raise ValueError("TreeNet needs the star graph: from_mjcf(..., star=True)")
-    super_node = int(np.argmax(np.asarray(g.node_kind) == g.kinds.index(SUPER_KIND)))
-    act_mask = g.act_mask.astype(jnp.float32)
+    super_kind = g.kinds.index(SUPER_KIND)
 
     def init(key: jax.Array) -> Params:
         k_gnn, k_out, k_val = jax.random.split(key, 3)
@@ -27,10 +33,17 @@ def make_treenet(g: PaddedGraph, net, core: Core = gnn_states,
                 "log_std": jnp.zeros(len(g.kinds)),
                 "value": value_init(k_val, g, net)}
 
-    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        h = core(p["gnn"], g, obs, net)
-        mean = mlp(p["output"], h[..., super_node, :], matmul) * act_mask
+    def heads(p: Params, g: PaddedGraph, obs: jax.Array, h: jax.Array, hv: jax.Array | None):
+        act_mask = g.act_mask.astype(h.dtype)
+        super_node = jnp.argmax(g.node_kind == super_kind)
+        mean = mlp(p["output"], jnp.take(h, super_node, axis=-2), matmul) * act_mask
         log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
-        return mean, log_std, value_apply(p["value"], g, obs, h, net, core, matmul)
+        return mean, log_std, value_head(p["value"], g, obs, hv, net, matmul)
 
-    return Network(init, apply, "treenet")
+    return GraphParts(init, heads)
+
+
+def make_treenet(g: PaddedGraph, net, core: Core = gnn_states,
+                 matmul: Matmul = jnp.matmul) -> Network:
+    """The TreeNet actor-critic on the star graph ``g`` (``graph.from_mjcf(..., star=True)``)."""
+    return graph_network(treenet_parts(g, net, matmul), g, net, core, "treenet")

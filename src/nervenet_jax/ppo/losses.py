@@ -53,7 +53,25 @@ class Batch(NamedTuple):
 def ppo_loss(apply: Callable, params, batch: Batch, act_mask: jax.Array, kl_coef: jax.Array,
              cfg: LossConfig) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Clipped surrogate + value loss + KL(old || new) penalty - entropy bonus."""
-    mean, log_std, value = apply(params, batch.obs)
+    return ppo_objective(apply(params, batch.obs), batch, act_mask, kl_coef, cfg)
+
+
+def multi_ppo_loss(apply: Callable, params, batch: Batch, act_mask: jax.Array,
+                   kl_coef: jax.Array, cfg: LossConfig) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """The mean over bodies of each body's ``ppo_loss`` (advantages normalised per body), for
+    a network of several bodies: ``batch`` leaves and ``act_mask`` have a leading axis of
+    bodies. Its gradient is the mean of the bodies' gradients (paper appendix A.4)."""
+    outputs = apply(params, batch.obs)
+    totals, infos = jax.vmap(lambda o, b, m: ppo_objective(o, b, m, kl_coef, cfg))(
+        outputs, batch, act_mask)
+    return jnp.mean(totals), jax.tree_util.tree_map(jnp.mean, infos)
+
+
+def ppo_objective(outputs: tuple[jax.Array, jax.Array, jax.Array], batch: Batch,
+                  act_mask: jax.Array, kl_coef: jax.Array, cfg: LossConfig
+                  ) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """``ppo_loss`` from the network's ``(mean, log_std, value)`` on ``batch.obs``."""
+    mean, log_std, value = outputs
     logp = distribution.log_prob(batch.action, mean, log_std, act_mask)
     ratio = jnp.exp(logp - batch.log_prob)
     adv = batch.advantage

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import optax
 
 from nervenet_jax.models import Network
-from nervenet_jax.ppo.losses import Batch, LossConfig, ppo_loss
+from nervenet_jax.ppo.losses import Batch, LossConfig, multi_ppo_loss, ppo_loss
 from nervenet_jax.ppo.optimizer import set_lr
 
 
@@ -44,22 +44,31 @@ def make_sgd(cfg, net: Network, act_mask: jax.Array,
 
     ``sgd(ts, batch, hyper)`` reads ``params``, ``opt_state``, ``key``, ``lr`` and ``kl_coef``
     of ``ts`` and returns it with new parameters, optimiser state and key, and the mean losses.
+    For a network of several bodies the batch is ``(B, steps, ...)``: each minibatch takes the
+    same share of every body's steps and the loss is ``multi_ppo_loss``.
     """
+    loss = multi_ppo_loss if net.bodies else ppo_loss
+    steps = cfg.steps_per_iteration
+
+    def minibatches(x: jax.Array, perm: jax.Array) -> jax.Array:
+        if not net.bodies:
+            return x[perm].reshape((cfg.ppo.num_minibatches, -1) + x.shape[1:])
+        x = x[:, perm].reshape((x.shape[0], cfg.ppo.num_minibatches, -1) + x.shape[2:])
+        return jnp.swapaxes(x, 0, 1)
 
     def sgd(ts: Any, batch: Batch, hyper: Any) -> tuple[Any, dict]:
         warm = in_value_warmup(cfg, ts.iteration)
         loss_cfg = LossConfig(hyper.clip_eps, cfg.ppo.value_coef, hyper.entropy_coef,
                               cfg.ppo.normalize_advantages)
         grad_fn = jax.value_and_grad(
-            lambda p, mb: ppo_loss(net.apply, p, mb, act_mask, ts.kl_coef, loss_cfg),
+            lambda p, mb: loss(net.apply, p, mb, act_mask, ts.kl_coef, loss_cfg),
             has_aux=True)
 
         def epoch(carry, key):
             params, opt_state = carry
             with jax.named_scope("shuffle"):
-                perm = jax.random.permutation(key, cfg.steps_per_iteration)
-                shuffled = jax.tree_util.tree_map(
-                    lambda x: x[perm].reshape((cfg.ppo.num_minibatches, -1) + x.shape[1:]), batch)
+                perm = jax.random.permutation(key, steps)
+                shuffled = jax.tree_util.tree_map(lambda x: minibatches(x, perm), batch)
 
             def minibatch(carry, mb):
                 params, opt_state = carry
