@@ -68,7 +68,8 @@ class BenchPlan:
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--envs", default="CentipedeSix", help="comma-separated environments")
+    p.add_argument("--envs", default="CentipedeSix", help="comma-separated environments; "
+                   "A+B+C: one program of several bodies (num_envs of each)")
     p.add_argument("--models", default="nervenet", help="comma-separated models")
     p.add_argument("--profiles", default="fast", help="comma-separated physics profiles")
     p.add_argument("--num-envs", default="256", help="comma-separated batch sizes")
@@ -144,29 +145,36 @@ def raw_program(env_name: str, profile: str, num_envs: int, steps: int,
                 batch_mode: str = "auto", reset_pool: int = 0,
                 rk4_loop: str = PerfConfig.rk4_loop) -> tuple[Any, float, str]:
     """The compiled raw-stepping loop (``fn(key) -> rewards``: ``steps`` env steps of
-    ``num_envs`` envs under uniform random actions), its compile seconds and batching mode."""
-    env = envs.make(env_name, profile=profile, rk4_loop=rk4_loop)
-    batched = envs.Batched(envs.AutoReset(env), batch_mode)
+    ``num_envs`` envs under uniform random actions), its compile seconds and batching mode.
+    ``env_name`` may name several bodies (``A+B``): ``num_envs`` of each, stepped one after
+    another in the one loop, as a training program of those bodies steps them."""
+    made = [envs.make(n, profile=profile, rk4_loop=rk4_loop) for n in env_name.split("+")]
+    batcheds = [envs.Batched(envs.AutoReset(e), batch_mode) for e in made]
 
     def run(key):
         k_env, key = jax.random.split(key)
         with jax.named_scope("begin"):  # the scopes of train.PHASES
-            state, pool = batched.begin(k_env, num_envs, reset_pool)
+            begun = [b.begin(k, num_envs, reset_pool)
+                     for b, k in zip(batcheds, jax.random.split(k_env, len(made)))]
 
         def body(carry, _):
-            s, k = carry
+            states, k = carry
             k, sub = jax.random.split(k)
-            a = jax.random.uniform(sub, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
-            with jax.named_scope("env_step"):
-                s = batched.step(s, a, pool)
-            return (s, k), s.reward
+            out = []
+            for (b, e), s, (_, pool), kk in zip(zip(batcheds, made), states, begun,
+                                                jax.random.split(sub, len(made))):
+                a = jax.random.uniform(kk, (num_envs, e.action_size), minval=-1.0, maxval=1.0)
+                with jax.named_scope("env_step"):
+                    out.append(b.step(s, a, pool))
+            return (tuple(out), k), jnp.stack([s.reward for s in out])
 
-        (_, _), rewards = jax.lax.scan(body, (state, key), None, length=steps)
+        (_, _), rewards = jax.lax.scan(body, (tuple(s for s, _ in begun), key), None,
+                                       length=steps)
         return rewards
 
     t0 = time.perf_counter()
     fn = jax.jit(run).lower(jax.random.PRNGKey(0)).compile()
-    return fn, time.perf_counter() - t0, batched.mode
+    return fn, time.perf_counter() - t0, batcheds[0].mode
 
 
 def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
@@ -183,7 +191,8 @@ def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
     t0 = time.perf_counter()
     jax.block_until_ready(fn(jax.random.PRNGKey(2)))
     wall = time.perf_counter() - t0
-    return {"raw_env_steps_per_s": num_envs * steps / wall, "raw_compile_s": compile_s,
+    bodies = len(env_name.split("+"))
+    return {"raw_env_steps_per_s": bodies * num_envs * steps / wall, "raw_compile_s": compile_s,
             "batch_mode": mode, "reset_pool": reset_pool}
 
 
@@ -204,7 +213,7 @@ def training(config: TrainConfig, seeds: int, iterations_per_call: int = 0
     t0 = time.perf_counter()
     jax.block_until_ready(compiled.go().params)
     wall = time.perf_counter() - t0
-    steps = config.num_iterations * config.steps_per_iteration * seeds
+    steps = config.num_iterations * config.steps_per_iteration * seeds * len(config.env.names)
     rec = {"train_env_steps_per_s": steps / wall, "compile_s": compile_s, "train_wall_s": wall}
     if iterations_per_call > 0:
         rec["iterations_per_call"] = min(iterations_per_call, config.num_iterations)
@@ -240,7 +249,8 @@ def run(plan: BenchPlan, out_dir: str | Path | None = RECORDS) -> list[dict]:
                             for loop in (plan.prop_loop if m != "mlp" else plan.prop_loop[:1])]
                 for model, mp, prec, wg, loop in variants:
                     for s in plan.seeds:
-                        cfg = TrainConfig.from_flat(env=env_name, model=model, num_envs=n,
+                        cfg = TrainConfig.from_flat(env=env_name.replace("+", ","),
+                                          model=model, num_envs=n,
                                           unroll_length=plan.unroll_length,
                                           total_steps=n * plan.unroll_length * plan.iterations,
                                           profile=profile, batch_mode=plan.batch_mode,
@@ -288,6 +298,8 @@ def _record(device: str, env: str, model: str, profile: str, n: int, seeds: int,
         flat = cfg.flat()
         rec.update({k: flat[k] for k in ("unroll_length", "update_epochs", "num_minibatches",
                                          "matmul_precision")})
+        if len(cfg.env.names) > 1:
+            rec["bodies"] = list(cfg.env.names)
         if cfg.network.model != "mlp":
             rec.update({k: flat[k] for k in ("prop_steps", "message_passing", "typed_matmul",
                                              "layout", "prop_loop")})  # absent: scan

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from nervenet_jax import factory
+from nervenet_jax import envs, factory
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.ppo import OptimizerState, RunningStats
 
@@ -137,8 +137,13 @@ def _final_return(file: Path) -> float:
     return -math.inf if score is None or math.isnan(score) else float(score)
 
 
-def load(path: str | os.PathLike) -> Checkpoint:
-    """Read a checkpoint; ``ValueError`` if it is missing or not one of ours."""
+def load(path: str | os.PathLike, xml: str | os.PathLike | None = None) -> Checkpoint:
+    """Read a checkpoint; ``ValueError`` if it is missing or not one of ours.
+
+    A checkpoint of an MJCF body (``train --xml``) rebuilds its graph from that file, which
+    must be the one it was trained on (its sha256 is recorded); ``xml`` says where the file
+    lies now when it moved.
+    """
     file = resolve(path)
     try:
         with np.load(file, allow_pickle=False) as z:
@@ -150,7 +155,7 @@ def load(path: str | os.PathLike) -> Checkpoint:
         raise ValueError(f"{file}: checkpoint format {meta.get('format')} is not supported "
                          f"(this version reads formats {list(READABLE_FORMATS)}); upgrade "
                          "nervenet-jax")
-    config = TrainConfig.from_dict(meta["config"])
+    config = _locate_body(TrainConfig.from_dict(meta["config"]), xml, file)
     template = factory.network(config, factory.padded_graph(config)).init(jax.random.PRNGKey(0))
     params = _fill(template, "params", arrays, file)
     stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
@@ -161,6 +166,24 @@ def load(path: str | os.PathLike) -> Checkpoint:
                                       jnp.float32(0))
         optimizer = OptimizerState(**_fill(opt_template._asdict(), OPTIMIZER_PREFIX, arrays, file))
     return Checkpoint(config, params, stats, meta, optimizer)
+
+
+def _locate_body(config: TrainConfig, xml: str | os.PathLike | None, file: Path) -> TrainConfig:
+    """The config with its MJCF body at ``xml`` (when given), the file checked against the
+    recorded sha256."""
+    name = config.env.name
+    if not envs.is_mjcf_path(name):
+        if xml is not None:
+            raise ValueError(f"{file} was trained on {name}, not on an MJCF file: leave out --xml")
+        return config
+    if xml is not None:
+        name = str(Path(xml).resolve())
+        config = config.replace(env=name)
+    if not Path(name).is_file():
+        raise ValueError(f"{file} was trained on the MJCF file {name}, which is not there: pass "
+                         "--xml PATH to where it lies now")
+    envs.check_mjcf(name, config.env.xml_sha256)
+    return config
 
 
 def seed_files(path: str | os.PathLike) -> dict[int, Path]:

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from nervenet_jax import driver
+from nervenet_jax import driver, envs
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.flags import (
     add_backend_flag,
@@ -47,7 +47,16 @@ def default_config(backend: str) -> TrainConfig:
 
 def config_from_args(args: argparse.Namespace, backend: str,
                      base: TrainConfig | None = None) -> TrainConfig:
-    """The config of the flags given, over ``base`` (default: the embedded one for backend)."""
+    """The config of the flags given, over ``base`` (default: the embedded one for backend).
+    ``--xml PATH`` makes the body that file (its absolute path, its sha256 recorded)."""
+    xml = getattr(args, "xml", None)
+    if xml:
+        if getattr(args, "env", None):
+            raise UsageError("--xml names the body: leave out --env")
+        path = str(Path(xml).resolve())
+        envs.check_mjcf(path)
+        args.env = path
+        args.xml_sha256 = envs.file_sha256(path)
     return _config_over(args, base or default_config(backend))
 
 
@@ -105,8 +114,9 @@ def cmd_train(args: argparse.Namespace) -> int:
                          "--checkpoint-every N as well")
     stamp = time.strftime('%Y%m%d-%H%M%S')
     bodies = cfg.env.names
+    labels = [Path(b).stem if envs.is_mjcf_path(b) else b for b in bodies]
     out = Path(args.out or args.resume
-               or f"runs/{'+'.join(bodies)}-{cfg.network.model}-{stamp}")
+               or f"runs/{'+'.join(labels)}-{cfg.network.model}-{stamp}")
     print(f"nervenet-jax train on {jax.devices()[0].device_kind} ({backend}), seeds {seeds}")
     print(json.dumps(cfg.to_dict(), indent=None))
     per = f"per body ({len(bodies)} bodies) and seed" if cfg.env.multi else "per seed"
@@ -186,7 +196,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             raise UsageError("evaluating the random policy needs --env NAME")
         policy = evaluate.random_policy(args.env, args.profile or "faithful", args.max_steps)
     else:
-        ckpt = checkpoint.load(args.checkpoint)
+        ckpt = checkpoint.load(args.checkpoint, xml=args.xml)
         if ckpt.config.env.multi and not args.env:  # every body of a several-body checkpoint
             results = {name: evaluate.evaluate(
                 evaluate.policy_for(ckpt, name, args.transfer, args.profile or "faithful",
@@ -366,6 +376,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "checkpoint as seed<k>/snapshots/step<env steps>/, not only the latest "
                    "(needs --checkpoint-every)")
     t.add_argument("--no-progress", action="store_true", help="print lines, no progress bar")
+    t.add_argument("--xml", metavar="PATH", help="train on this MJCF file (the generic "
+                   "locomotion task; --task sets its options) instead of --env")
     add_calls_flags(t)
     add_config_flags(t)
     t.set_defaults(fn=cmd_train)
@@ -373,6 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="evaluate a checkpoint (or 'random') on an env")
     e.add_argument("checkpoint", help="run directory, checkpoint directory or file, or 'random'")
     e.add_argument("--env", help="environment (default: the one it was trained on)")
+    e.add_argument("--xml", metavar="PATH", help="the MJCF file of a checkpoint trained with "
+                   "--xml, where it now lies (it must be the same file)")
     e.add_argument("--episodes", type=number, default=100)
     e.add_argument("--deterministic", action="store_true", help="act with the policy mean")
     e.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")

@@ -63,6 +63,14 @@ class EnvConfig:
     profile: str = dataclasses.field(default="faithful", metadata=_doc(
         "physics: faithful (RK4, MuJoCo's default solver) or fast (Euler, 4/8 iterations)"))
     max_episode_steps: int = dataclasses.field(default=1000, metadata=_doc("episode limit"))
+    task: str = dataclasses.field(default="", metadata=_doc(
+        "options of the generic task of an --xml body, e.g. healthy_z=0.2:1.0,max_tilt=0.8,"
+        "healthy_reward=1 (envs.TASK_OPTIONS)"))
+    xml_sha256: str = dataclasses.field(default="", metadata=_doc(
+        "sha256 of an --xml body's file (set by train; a changed file is refused)"))
+    randomize: str = dataclasses.field(default="", metadata=_doc(
+        "domain randomisation: physics scales drawn per environment at every reset, e.g. "
+        "mass=0.75:1.25,gear=0.8:1.2,friction=0.5:1.5 (empty: none)"))
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -75,14 +83,22 @@ class EnvConfig:
         return len(self.names) > 1
 
     def validate(self) -> None:
+        files = [n for n in self.names if envs.is_mjcf_path(n)]
         for name in self.names:
-            if name not in envs.names():
+            if envs.is_mjcf_path(name):
+                envs.check_mjcf(name, self.xml_sha256 if len(files) == 1 else "")
+            elif name not in envs.names():
                 raise ValueError(f"--env: unknown environment {name!r}; known environments: "
                                  f"{', '.join(envs.names())}")
+        if self.task and not files:
+            raise ValueError("--task sets the generic task of an --xml body; the built-in "
+                             "bodies have their own tasks")
+        envs.parse_task(self.task)
         if len(set(self.names)) != len(self.names):
             raise ValueError(f"--env names a body twice ({self.name}); name each once")
         _one_of("env", "profile", self.profile, envs.PROFILES)
         _positive(self, "max_episode_steps")
+        envs.parse_randomize(self.randomize)
 
 
 @dataclasses.dataclass(frozen=True)

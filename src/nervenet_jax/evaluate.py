@@ -52,7 +52,8 @@ def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | No
     env_name = env_name or own
     src_graph = factory.agent_graph(own, model)
     src_padded = graph_lib.pad(src_graph)
-    env = envs.make(env_name, profile=profile, max_steps=max_steps, perturb=perturb)
+    env = envs.make(env_name, profile=profile, max_steps=max_steps, perturb=perturb,
+                    task=cfg.env.task if envs.is_mjcf_path(env_name) else "")
     clip = cfg.network.obs_clip
     if env_name == own:
         return Policy(env, factory.network(cfg, src_padded), ckpt.params, ckpt.obs_stats, clip,

@@ -77,7 +77,9 @@ def make_setup(config: TrainConfig) -> Setup:
     config.validate()
     e = config.env
     made = tuple(envs.make(n, profile=e.profile, max_steps=e.max_episode_steps,
-                           rk4_loop=config.perf.rk4_loop) for n in e.names)
+                           rk4_loop=config.perf.rk4_loop, randomize=e.randomize,
+                           task=e.task if envs.is_mjcf_path(n) else "")
+                 for n in e.names)
     graphs = tuple(env.graph if config.network.model != "treenet"
                    else agent_graph(env.name, "treenet") for env in made)
     padded = padded_graph(config, graphs)

@@ -60,6 +60,11 @@ def finetune(ckpts: checkpoint.Checkpoint | Sequence[checkpoint.Checkpoint], tar
     if not ckpts or len(labels) != len(ckpts):
         raise ValueError(f"give one label per checkpoint: {len(ckpts)} checkpoints, labels "
                          f"{labels}")
+    several = [c.config.env.name for c in ckpts if c.config.env.multi]
+    if several:
+        raise ValueError(f"fine-tuning starts from a checkpoint of one body; {several[0]} is "
+                         "several: evaluate it zero-shot (nervenet-jax evaluate CKPT --env "
+                         "NAME), or train on to more steps with nervenet-jax train --resume")
     bad = sorted(set(overrides or {}) - set(FINETUNE_FIELDS))
     if bad:
         raise ValueError(f"fine-tuning cannot change {bad} (the network comes from the "

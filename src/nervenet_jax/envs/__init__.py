@@ -7,6 +7,7 @@ from typing import Any
 import mujoco
 
 from nervenet_jax import assets
+from nervenet_jax import graph as graph_lib
 from nervenet_jax.envs import host
 from nervenet_jax.envs.base import (
     METRIC_KEYS,
@@ -17,17 +18,29 @@ from nervenet_jax.envs.base import (
     apply_profile,
 )
 from nervenet_jax.envs.centipede import Centipede
+from nervenet_jax.envs.generic import (
+    TASK_OPTIONS,
+    Locomotion,
+    check_mjcf,
+    file_sha256,
+    is_mjcf_path,
+    load_file,
+    observation_spec,
+    parse_task,
+)
 from nervenet_jax.envs.integrate import DEFAULT_RK4_LOOP, RK4_LOOPS
 from nervenet_jax.envs.perturb import Perturb, perturb_model
+from nervenet_jax.envs.randomize import Randomize, parse_randomize
 from nervenet_jax.envs.snake import Snake
 from nervenet_jax.envs.walker import Walker
 from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
-from nervenet_jax.graph import AgentGraph, ObsSpec, from_mjcf
+from nervenet_jax.graph import AgentGraph, ObsSpec
 
-__all__ = ["AutoReset", "Batched", "Centipede", "DEFAULT_RK4_LOOP", "METRIC_KEYS", "MjxEnv",
-           "PROFILES", "Perturb", "PhysicsProfile", "RK4_LOOPS", "Snake", "State", "Walker",
-           "agent_graph", "family", "host", "make", "names", "obs_spec", "perturb_model",
-           "resolve_batch_mode"]
+__all__ = ["DEFAULT_RK4_LOOP", "METRIC_KEYS", "PROFILES", "RK4_LOOPS", "TASK_OPTIONS",
+           "AutoReset", "Batched", "Centipede", "Locomotion", "MjxEnv", "Perturb",
+           "PhysicsProfile", "Randomize", "Snake", "State", "Walker", "agent_graph", "check_mjcf",
+           "family", "file_sha256", "from_mjcf", "host", "is_mjcf_path", "make", "names",
+           "obs_spec", "parse_randomize", "parse_task", "perturb_model", "resolve_batch_mode"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 
@@ -39,7 +52,9 @@ def names() -> list[str]:
 
 def family(name: str) -> str:
     """``Centipede``, ``CpCentipede``, ``Snake`` or ``Walker``: agents of one family share node
-    kinds."""
+    kinds; ``Mjcf`` for a body from a file."""
+    if is_mjcf_path(name):
+        return "Mjcf"
     for prefix in ("CpCentipede", "Centipede", "Snake", "Walker"):
         if name.startswith(prefix):
             return prefix
@@ -50,16 +65,22 @@ def obs_spec(name: str) -> ObsSpec:
     """The flat observation's layout of ``name``: Centipedes add their bodies' contact forces,
     Walkers keep every position but the root's x."""
     fam = family(name)
+    if fam == "Mjcf":
+        return observation_spec(load_file(name))
     return ObsSpec(1 if fam == "Walker" else 2, cfrc_ext=fam in ("Centipede", "CpCentipede"))
 
 
 def agent_graph(name: str, star: bool = False) -> AgentGraph:
-    """The agent graph of ``name`` from its C MuJoCo model (no MJX env is built)."""
+    """The agent graph of ``name`` (or of an MJCF file) from its C MuJoCo model (no MJX env
+    is built)."""
+    if is_mjcf_path(name):
+        model = load_file(name)
+        return graph_lib.from_mjcf(model, observation_spec(model), star=star, name=name)
     models = assets.all_models()
     if name not in models:
         raise ValueError(_unknown(name))
-    return from_mjcf(mujoco.MjModel.from_xml_string(models[name]), obs_spec(name), star=star,
-                     name=name)
+    return graph_lib.from_mjcf(mujoco.MjModel.from_xml_string(models[name]), obs_spec(name),
+                               star=star, name=name)
 
 
 def _unknown(name: str) -> str:
@@ -69,27 +90,44 @@ def _unknown(name: str) -> str:
 def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
          max_steps: int = 1000, integrator: str | None = None, iterations: int | None = None,
          ls_iterations: int | None = None, rk4_loop: str = DEFAULT_RK4_LOOP,
-         perturb: Perturb | dict | None = None, **overrides: Any) -> MjxEnv:
+         perturb: Perturb | dict | None = None, randomize: Randomize | str | None = None,
+         task: str = "", **overrides: Any) -> MjxEnv:
     """The environment ``name`` (see ``names()``) under a physics ``profile``.
 
     ``integrator``, ``iterations`` and ``ls_iterations`` override the profile's solver
     settings; ``rk4_loop`` picks how RK4 is stepped (``MjxEnv.rk4_loop``); ``perturb`` (a
     ``Perturb`` or a dict of its fields) scales the body's mass, motor gears or friction;
-    further keyword arguments override the task's fields (e.g. ``survive_bonus``).
+    ``randomize`` (a ``Randomize`` or its ``--randomize`` text) draws such scales afresh for
+    every episode; ``name`` may be an MJCF file (the generic task of ``envs.Locomotion``, its
+    options in ``task``); further keyword arguments override the task's fields (e.g.
+    ``survive_bonus``).
     """
-    models = assets.all_models()
-    if name not in models:
-        raise ValueError(_unknown(name))
+    if isinstance(randomize, str):
+        randomize = parse_randomize(randomize)
     if max_steps <= 0:
         raise ValueError(f"max_steps must be positive, got {max_steps}")
-    mj_model = mujoco.MjModel.from_xml_string(models[name])
+    if is_mjcf_path(name):
+        mj_model = load_file(name)
+    else:
+        models = assets.all_models()
+        if name not in models:
+            raise ValueError(_unknown(name))
+        mj_model = mujoco.MjModel.from_xml_string(models[name])
     mj_model = apply_profile(mj_model, profile, integrator=integrator, iterations=iterations,
                              ls_iterations=ls_iterations)
     mj_model = perturb_model(mj_model, perturb)
     fam = family(name)
     common = dict(name=name, mj_model=mj_model, max_steps=max_steps, rk4_loop=rk4_loop,
+                  randomize=randomize,
                   profile=profile if isinstance(profile, str) else "custom")
     try:
+        if fam == "Mjcf":
+            options = parse_task(task)
+            return Locomotion(frame_skip=frame_skip or options.pop("frame_skip"),
+                              obs_spec=observation_spec(mj_model), **common, **options,
+                              **overrides)
+        if task:
+            raise ValueError(f"{name} has its own task; task options apply to an MJCF file")
         if fam == "Walker":
             return Walker(frame_skip=frame_skip or 4, obs_spec=obs_spec(name), **common,
                           **overrides)
@@ -101,3 +139,13 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
                          num_legs=size, **common, **overrides)
     except TypeError as err:
         raise ValueError(f"bad override for {name}: {err}") from None
+
+
+def from_mjcf(path: str, task: str = "", profile: str = "faithful", max_steps: int = 1000,
+              **kwargs: Any) -> MjxEnv:
+    """The generic locomotion task (``envs.Locomotion``) on the MJCF file ``path``; ``task``
+    its options, e.g. ``"healthy_z=0.2:1.0,max_tilt=0.8,healthy_reward=1"``
+    (``TASK_OPTIONS``)."""
+    if not is_mjcf_path(str(path)):
+        raise ValueError(f"{path}: an MJCF file name ends in .xml")
+    return make(str(path), profile=profile, max_steps=max_steps, task=task, **kwargs)

@@ -23,8 +23,10 @@ from nervenet_jax.envs.integrate import (
     rk4_step,
     rolled_rk4_problem,
 )
+from nervenet_jax.envs.randomize import Randomize, draw, scaled_model
 from nervenet_jax.graph import AgentGraph, ObsSpec, from_mjcf
 
+PHYSICS_STREAM = 0x5CA1E  # folded into a reset key to draw the episode's physics scales
 METRIC_KEYS = ("forward_reward", "ctrl_cost", "contact_cost", "x_position", "distance",
                "nonfinite")
 
@@ -116,6 +118,8 @@ class MjxEnv:
     # RK4 only: "rolled" evaluates the four stages in one loop, compiling MJX's forward
     # dynamics once (envs/integrate.py); "mjx" calls mjx.step, which compiles them four times
     rk4_loop: str = DEFAULT_RK4_LOOP
+    # Domain randomisation (``envs/randomize.py``): physics scales drawn at every reset
+    randomize: Randomize | None = None
 
     def __post_init__(self) -> None:
         if self.rk4_loop not in RK4_LOOPS:
@@ -146,13 +150,31 @@ class MjxEnv:
     def dt(self) -> float:
         return float(self.mj_model.opt.timestep) * self.frame_skip
 
+    def ctrl_of(self, action):
+        """The controls of actions in [-1, 1] (numpy or jax arrays): the actions themselves
+        for the built-in bodies, whose control ranges are [-1, 1]."""
+        return action
+
+    def model_for(self, info: dict[str, Any]) -> mjx.Model:
+        """The MJX model of an episode: the env's own, scaled by the episode's drawn physics
+        (``info["physics"]``) under randomisation."""
+        return scaled_model(self.mjx_model, info["physics"]) if "physics" in info \
+            else self.mjx_model
+
+    def draw_physics(self, key: jax.Array) -> dict[str, jax.Array]:
+        """An episode's physics scales (``randomize``), from its reset key."""
+        return draw(self.randomize, jax.random.fold_in(key, PHYSICS_STREAM))
+
     def reset(self, key: jax.Array) -> State:
         """A fresh episode from ``key`` (pure)."""
-        data, x0 = self._reset_data(key)
+        info: dict[str, Any] = {}
+        if self.randomize is not None:
+            info["physics"] = self.draw_physics(key)
+        data, x0 = self._reset_data(key, self.model_for(info))
         zero = jnp.zeros(())
         metrics = {k: zero for k in METRIC_KEYS}
         metrics["x_position"] = x0
-        info = {"steps": jnp.zeros((), jnp.int32), "x_start": x0}
+        info.update(steps=jnp.zeros((), jnp.int32), x_start=x0)
         return State(data=data, obs=self._obs(data), reward=zero, done=jnp.zeros((), bool),
                      terminated=jnp.zeros((), bool), truncated=jnp.zeros((), bool),
                      metrics=metrics, info=info)
@@ -161,13 +183,14 @@ class MjxEnv:
         """Advance ``frame_skip`` physics steps under ``action`` (clipped to [-1, 1])."""
         action = jnp.clip(jnp.nan_to_num(action), -1.0, 1.0)
         x_before = self._x_progress(state.data)
-        data = state.data.replace(ctrl=action)
+        data = state.data.replace(ctrl=self.ctrl_of(action))
+        model = self.model_for(state.info)
 
         def physics_step(d: mjx.Data, _: Any) -> tuple[mjx.Data, None]:
-            return self.physics_step(self.mjx_model, d), None
+            return self.physics_step(model, d), None
 
         data, _ = jax.lax.scan(physics_step, data, None, length=self.frame_skip)
-        data = self._post_step(data)
+        data = self._post_step(data, model)
         ok = finite(data.qpos, data.qvel, data.qacc)
         # A non-finite state is replaced by the previous one (so NaN never spreads) and ends
         # the episode; auto-reset then starts a new one.
@@ -186,17 +209,17 @@ class MjxEnv:
             truncated=truncated, metrics=metrics, info=dict(state.info, steps=steps))
 
     # -- task hooks -----------------------------------------------------------------------
-    def _post_step(self, data: mjx.Data) -> mjx.Data:
+    def _post_step(self, data: mjx.Data, model: mjx.Model) -> mjx.Data:
         return data
 
     def sample_initial(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
         """An episode's initial (qpos, qvel) before any rejection (pure ``jax.random``)."""
         raise NotImplementedError
 
-    def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
+    def _reset_data(self, key: jax.Array, model: mjx.Model) -> tuple[mjx.Data, jax.Array]:
         """The episode's first ``mjx.Data`` (from ``sample_initial``) and its x progress."""
         qpos, qvel = self.sample_initial(key)
-        data = self._data_from(qpos, qvel)
+        data = self._data_from(qpos, qvel, model)
         return data, self._x_progress(data)
 
     def _obs(self, data: mjx.Data) -> jax.Array:
@@ -212,7 +235,7 @@ class MjxEnv:
     def _terminated(self, data: mjx.Data) -> jax.Array:
         return jnp.zeros((), bool)
 
-    def _data_from(self, qpos: jax.Array, qvel: jax.Array) -> mjx.Data:
+    def _data_from(self, qpos: jax.Array, qvel: jax.Array, model: mjx.Model) -> mjx.Data:
         """``mjx.Data`` at (qpos, qvel), with positions and contact forces computed."""
-        data = mjx.make_data(self.mjx_model, impl="jax").replace(qpos=qpos, qvel=qvel)
-        return self._post_step(mjx.forward(self.mjx_model, data))
+        data = mjx.make_data(model, impl="jax").replace(qpos=qpos, qvel=qvel)
+        return self._post_step(mjx.forward(model, data), model)

@@ -43,8 +43,8 @@ class Centipede(MjxEnv):
     def contact_cost_weight(self) -> float:
         return 2e-3 / self.num_legs
 
-    def _post_step(self, data: mjx.Data) -> mjx.Data:
-        return mjx.rne_postconstraint(self.mjx_model, data)
+    def _post_step(self, data: mjx.Data, model: mjx.Model) -> mjx.Data:
+        return mjx.rne_postconstraint(model, data)
 
     def _cfrc(self, data: mjx.Data) -> jax.Array:
         return jnp.clip(data._impl.cfrc_ext, -1.0, 1.0)
@@ -78,7 +78,7 @@ class Centipede(MjxEnv):
             k1, (nq,), minval=-RESET_NOISE, maxval=RESET_NOISE)
         return qpos, RESET_NOISE * jax.random.normal(k2, (nv,))
 
-    def _reset_data(self, key: jax.Array) -> tuple[mjx.Data, jax.Array]:
+    def _reset_data(self, key: jax.Array, model: mjx.Model) -> tuple[mjx.Data, jax.Array]:
         sample = self.sample_initial
 
         def bad(qpos: jax.Array) -> jax.Array:
@@ -99,5 +99,5 @@ class Centipede(MjxEnv):
         # (``envs.host.HostEnv.reset`` draws the same sequence).
         qpos, qvel = sample(key)
         _, qpos, qvel, _ = jax.lax.while_loop(cond, body, (key, qpos, qvel, 0))
-        data = self._data_from(qpos, qvel)
+        data = self._data_from(qpos, qvel, model)
         return data, self._x_progress(data)

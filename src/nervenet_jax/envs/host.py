@@ -36,6 +36,7 @@ class HostData:
     qpos: jax.Array
     qvel: jax.Array
     xpos: jax.Array
+    xquat: jax.Array
     site_xpos: jax.Array
     _impl: HostImpl
 
@@ -104,6 +105,7 @@ class HostEnv:
         return HostData(np.stack([d.qpos for d in ds]).astype(np.float32),
                         np.stack([d.qvel for d in ds]).astype(np.float32),
                         np.stack([d.xpos for d in ds]).astype(np.float32),
+                        np.stack([d.xquat for d in ds]).astype(np.float32),
                         np.stack([d.site_xpos for d in ds]).astype(np.float32).reshape(
                             self.n, self.model.nsite, 3),
                         HostImpl(np.stack([d.cfrc_ext for d in ds]).astype(np.float32)))
@@ -143,12 +145,13 @@ class HostEnv:
         active = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
         ok = np.ones(self.n, bool)
         skip = self.env.frame_skip
+        ctrl = self.env.ctrl_of(action)
 
         def advance(chunk):
             for i in chunk:
                 d = self.datas[i]
                 before = d.warning[self._bad].number
-                d.ctrl[:] = action[i]
+                d.ctrl[:] = ctrl[i]
                 mujoco.mj_step(self.model, d, nstep=skip)
                 mujoco.mj_rnePostConstraint(self.model, d)
                 ok[i] = (d.warning[self._bad].number == before

@@ -83,6 +83,9 @@ class AutoReset:
         info = dict(stepped.info)
         info["steps"] = pick(fresh.info["steps"], stepped.info["steps"])
         info["x_start"] = pick(fresh.info["x_start"], stepped.info["x_start"])
+        if "physics" in stepped.info:  # a new episode's drawn physics (randomisation)
+            info["physics"] = jax.tree_util.tree_map(pick, fresh.info["physics"],
+                                                     stepped.info["physics"])
         info["episode_return"] = pick(jnp.zeros_like(stepped.info["episode_return"]),
                                       stepped.info["episode_return"])
         info["episode_length"] = pick(jnp.zeros_like(stepped.info["episode_length"]),
@@ -97,10 +100,18 @@ def _from_pool(pool: State, keys: jax.Array) -> State:
     return jax.tree_util.tree_map(lambda x: x[index], pool)
 
 
+def _redraw(env: MjxEnv, states: State, keys: jax.Array) -> State:
+    """Under randomisation, episodes started from a reset pool with physics drawn from their
+    own keys (not the pool entry's): as many draws as restarts, not as pool entries."""
+    if env.randomize is None:
+        return states
+    return states.replace(info=dict(states.info, physics=jax.vmap(env.draw_physics)(keys)))
+
+
 def _inner(state: State) -> State:
     """The wrapped environment's own view of an auto-reset state."""
-    keep = ("steps", "x_start")
-    return state.replace(info={k: state.info[k] for k in keep})
+    keep = ("steps", "x_start", "physics")
+    return state.replace(info={k: state.info[k] for k in keep if k in state.info})
 
 
 def resolve_batch_mode(env: MjxEnv, mode: str = "auto", backend: str | None = None) -> str:
@@ -153,7 +164,8 @@ class Batched:
 
     def start_from(self, pool: State, keys: jax.Array) -> State:
         """Auto-reset states, one per key, each starting at a random entry of ``pool``."""
-        return jax.vmap(AutoReset.start)(_from_pool(pool, keys), keys)
+        base = self._auto().env
+        return jax.vmap(AutoReset.start)(_redraw(base, _from_pool(pool, keys), keys), keys)
 
     def begin(self, key: jax.Array, num_envs: int, pool_size: int = 0
               ) -> tuple[State, State | None]:
@@ -183,9 +195,9 @@ class Batched:
 
         def reset_all() -> State:
             keys = stepped.info["reset_key"]
-            if pool is not None:
-                return _from_pool(pool, keys)
-            return _batch(auto.env.reset, self.mode)(keys)
+            if pool is None:
+                return _batch(auto.env.reset, self.mode)(keys)
+            return _redraw(auto.env, _from_pool(pool, keys), keys)
 
         fresh = jax.lax.cond(jnp.any(stepped.done), reset_all, lambda: _inner(stepped))
         return AutoReset._merge(stepped, fresh)

@@ -152,7 +152,7 @@ def _name(model: mujoco.MjModel, obj: mujoco.mjtObj, idx: int, fallback: str) ->
     return mujoco.mj_id2name(model, obj, idx) or f"{fallback}{idx}"
 
 
-def _root_body(model: mujoco.MjModel) -> int:
+def root_body(model: mujoco.MjModel) -> int:
     """The lowest common ancestor of every body that carries a joint."""
     jointed = [b for b in range(1, model.nbody) if model.body_jntnum[b] > 0]
     chains = []
@@ -202,12 +202,8 @@ def from_mjcf(
     model = load_model(source)
     if model.nu == 0:
         raise ValueError("the model has no actuators: NerveNet needs at least one motor")
-    for a in range(model.nu):
-        if int(model.actuator_trntype[a]) not in _JOINT_TRANSMISSIONS:
-            raise ValueError(
-                f"actuator {_name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a, 'actuator')} does not "
-                "act on a joint; only joint actuators are supported")
-    actuated = {int(model.actuator_trnid[a, 0]) for a in range(model.nu)}
+    act_joint = [actuator_joint(model, a) for a in range(model.nu)]
+    actuated = set(act_joint)
     if obs_spec.qpos_skip < 0 or obs_spec.qpos_skip > model.nq:
         raise ValueError(f"qpos_skip must be in [0, nq={model.nq}], got {obs_spec.qpos_skip}")
 
@@ -237,7 +233,7 @@ def from_mjcf(
         return len(names) - 1
 
     joint_node: dict[int, int] = {}
-    root = _root_body(model)
+    root = root_body(model)
     root_joints = [j for j in _body_joints(model, root) if j not in actuated] if root else []
     root_obs = [i for j in root_joints for i in joint_obs(j)]
     root_obs = sorted(i for i in root_obs if i < qvel_offset) + \
@@ -277,8 +273,7 @@ def from_mjcf(
     edge_arr = np.array([e for s, r in edges for e in ((s, r), (r, s))], np.int32).reshape(-1, 2)
     edge_types = np.array([edge_type_id(types[s], types[r]) for s, r in edge_arr], np.int32)
     edge_up = np.tile(np.array([False, True]), len(edges))  # (parent, child), then (child, parent)
-    act_nodes = np.array([joint_node[int(model.actuator_trnid[a, 0])] for a in range(model.nu)],
-                         np.int32)
+    act_nodes = np.array([joint_node[j] for j in act_joint], np.int32)
     slots = np.zeros(model.nu, np.int32)
     for a in range(model.nu):
         slots[a] = int(np.sum(act_nodes[:a] == act_nodes[a]))
@@ -298,6 +293,55 @@ def from_mjcf(
         action_size=int(model.nu),
         star=star,
     )
+
+
+def actuator_joint(model: mujoco.MjModel, a: int) -> int:
+    """The joint whose node drives actuator ``a``: its own joint; for a tendon, the joint the
+    tendon moves most (the largest coefficient of a fixed tendon; for a spatial tendon, the
+    nearest joint above the deepest body it passes); for a site or body transmission, the
+    nearest joint above that body. Each action stays at a joint node, so the graph keeps its
+    three node types and a policy moves to bodies driven otherwise."""
+    trn, target = int(model.actuator_trntype[a]), int(model.actuator_trnid[a, 0])
+    label = _name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
+    if trn in _JOINT_TRANSMISSIONS:
+        return target
+    if trn == int(mujoco.mjtTrn.mjTRN_TENDON):
+        adr, num = int(model.tendon_adr[target]), int(model.tendon_num[target])
+        wraps = [(int(model.wrap_type[w]), int(model.wrap_objid[w]), float(model.wrap_prm[w]))
+                 for w in range(adr, adr + num)]
+        coupled = [(abs(c), -i, obj) for i, (t, obj, c) in enumerate(wraps)
+                   if t == int(mujoco.mjtWrap.mjWRAP_JOINT)]
+        if coupled:
+            return max(coupled)[2]
+        bodies = [int(model.site_bodyid[obj]) if t == int(mujoco.mjtWrap.mjWRAP_SITE)
+                  else int(model.geom_bodyid[obj]) for t, obj, _ in wraps
+                  if t in (int(mujoco.mjtWrap.mjWRAP_SITE), int(mujoco.mjtWrap.mjWRAP_SPHERE),
+                           int(mujoco.mjtWrap.mjWRAP_CYLINDER))]
+        what = f"tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, target, 'tendon')}"
+    elif trn in (int(mujoco.mjtTrn.mjTRN_SITE), int(mujoco.mjtTrn.mjTRN_SLIDERCRANK)):
+        bodies = [int(model.site_bodyid[target])]
+        what = f"site {_name(model, mujoco.mjtObj.mjOBJ_SITE, target, 'site')}"
+    elif trn == int(mujoco.mjtTrn.mjTRN_BODY):
+        bodies, what = [target], f"body {_name(model, mujoco.mjtObj.mjOBJ_BODY, target, 'body')}"
+    else:
+        raise ValueError(f"actuator {label} has a transmission this graph cannot place "
+                         f"(type {trn}); drive a joint, tendon, site or body instead")
+    depth = _depths(model)
+    for body in sorted(bodies, key=lambda b: -depth[b]):
+        while body > 0:
+            joints = _body_joints(model, body)
+            if joints:
+                return joints[0]
+            body = int(model.body_parentid[body])
+    raise ValueError(f"actuator {label} acts on {what}, which moves no joint: attach it to a "
+                     "body below a joint, or drive the joint itself")
+
+
+def _depths(model: mujoco.MjModel) -> np.ndarray:
+    depth = np.zeros(model.nbody, int)
+    for b in range(1, model.nbody):
+        depth[b] = depth[model.body_parentid[b]] + 1
+    return depth
 
 
 def _body_joints(model: mujoco.MjModel, body: int) -> list[int]:

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Device call: one policy for several bodies. PLAN walkers: the bench record of the five-walker
+# program (raw stepping of the five in one loop, NerveNet training, fast physics, 256 envs per
+# body), then NerveNet trained on the five walkers at once (3 seeds) until DEADLINE.
+# PLAN centipede468: NerveNet trained on CentipedeFour, Six and Eight at once (3 seeds) by the
+# shipped CentipedeSix recipe until DEADLINE. Runs come back as runs-<plan>.tar.gz under $OUT,
+# bench records under $OUT/throughput/, the log as $OUT/<plan>.log.
+#   carry [".whls"]; DEADLINE (s from the start of the call, default 540).
+source experiments/device/setup.sh
+plan=${PLAN:-walkers}
+deadline=${DEADLINE:-540}
+start=$(date +%s)
+WALKERS=WalkerHalfHumanoid,WalkerHopper,WalkerOstrich,WalkerWolf,WalkerHorse
+RECIPE=(--num-envs 256 --unroll-length 8 --num-minibatches 8 --update-epochs 4 --prop-steps 2
+        --profile fast --reset-pool 256 --message-passing dense --matmul-precision bf16x3
+        --edge-direction directed --obs-norm kind --checkpoint-every 50 --no-progress)
+log="$OUT/$plan.log"
+{
+case "$plan" in
+    walkers)
+        python3 -m nervenet_jax.cli bench --envs "${WALKERS//,/+}" --models nervenet \
+            --profiles fast --num-envs 256 --unroll-length 8 --iterations 3 --raw-steps 64 \
+            --prop-steps 2 --message-passing dense --matmul-precision bf16x3 --reset-pool 256 \
+            --out "$OUT/throughput"
+        left=$(( deadline - ($(date +%s) - start) - 25 ))
+        timeout -s KILL "$left" python3 -m nervenet_jax.cli train --env "$WALKERS" \
+            --model nervenet --seeds 0,1,2 --total-steps 5e6 "${RECIPE[@]}" \
+            --out "runs/nervenet-Walkers" ;;
+    centipede468)
+        left=$(( deadline - ($(date +%s) - start) - 25 ))
+        timeout -s KILL "$left" python3 -m nervenet_jax.cli train \
+            --env CentipedeFour,CentipedeSix,CentipedeEight --model nervenet --seeds 0,1,2 \
+            --total-steps 3e6 "${RECIPE[@]}" --directed-kinds lefthip,righthip,ankle \
+            --out "runs/nervenet-CentipedeFourSixEight" ;;
+    *) echo "unknown PLAN $plan"; exit 2 ;;
+esac
+} 2>&1 | grep -v "Failed to import warp" | tee "$log"
+tar czf "$OUT/runs-$plan.tar.gz" runs 2>/dev/null || true

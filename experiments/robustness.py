@@ -1,0 +1,67 @@
+"""Table 5.3: the robustness sweep (``nervenet-jax robustness``) of every seed of shipped or
+trained agents, one record per folder.
+
+    python experiments/robustness.py checkpoints/nervenet/CentipedeSix checkpoints/mlp/CentipedeSix
+
+writes ``benchmarks/results/robustness/<model>-<Env>.json``: per seed the base reward and the
+perturbed / base ratios of the paper's sweep (mass x0.95 .. 0.75, strength x1.25 .. 2.25), 100
+episodes each under ``faithful`` physics with C MuJoCo, and the means over seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nervenet_jax import checkpoint
+from nervenet_jax.robustness import PAPER_FACTORS, sweep
+
+OUT = Path("benchmarks/results/robustness")
+
+
+def run_folder(folder: Path, episodes: int, seed: int, env: str | None) -> dict:
+    """Every seed of ``folder`` through the paper's sweep; the means over seeds."""
+    seeds = checkpoint.load_seeds(folder)
+    rows = {}
+    for s, ck in seeds.items():
+        t0 = time.perf_counter()
+        rows[str(s)] = sweep(ck, env, PAPER_FACTORS, episodes, seed,
+                             progress=lambda line, s=s: print(f"[{folder} seed {s}] {line}",
+                                                              file=sys.stderr, flush=True))
+        rows[str(s)]["seconds"] = time.perf_counter() - t0
+    first = next(iter(seeds.values()))
+    out = {"folder": str(folder), "env": env or first.config.env.name,
+           "model": first.config.network.model, "episodes": episodes, "eval_seed": seed,
+           "profile": "faithful", "backend": "mujoco", "factors": PAPER_FACTORS, "seeds": rows}
+    for key in ("mass_mean", "strength_mean", "base_reward"):
+        out[key] = float(np.mean([r[key] for r in rows.values()]))
+    for name in PAPER_FACTORS:
+        out[name] = [float(np.mean([r[name][i] for r in rows.values()]))
+                     for i in range(len(PAPER_FACTORS[name]))]
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("folders", nargs="+", type=Path, help="folders of seed<k>/ checkpoints")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    p.add_argument("--env", help="body to sweep (default: each checkpoint's own)")
+    p.add_argument("--out", type=Path, default=OUT)
+    args = p.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    for folder in args.folders:
+        rec = run_folder(folder, args.episodes, args.seed, args.env)
+        name = f"{rec['model']}-{rec['env']}.json"
+        (args.out / name).write_text(json.dumps(rec, indent=1))
+        print(f"{folder}: base {rec['base_reward']:.1f}, mass {rec['mass_mean']:.1%}, "
+              f"strength {rec['strength_mean']:.1%} (mean of {len(rec['seeds'])} seeds)")
+
+
+if __name__ == "__main__":
+    main()
