@@ -41,8 +41,8 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     assert proc.poll() is None, "the run ended before it could be killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    done = checkpoint.read_meta(ckpt)["env_steps"]  # the kill left a whole checkpoint
-    assert done < 32 * 400 and not list((run / "seed0").glob(".checkpoint-*"))
+    done = checkpoint.load(ckpt).meta["env_steps"]  # the kill left a whole checkpoint
+    assert done < 32 * 400  # (a kill during a save leaves only its temporary file)
     assert json.loads((run / "config.json").read_text())["target_steps"] == 32 * 400
     # the same run with fewer steps planned: --resume goes on to the planned steps, in place
     planned = json.loads((run / "config.json").read_text())
@@ -52,6 +52,7 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
                          timeout=600)
     assert out.returncode == 0, out.stderr
     assert checkpoint.read_meta(ckpt)["env_steps"] == done + 2 * 32
+    assert not list((run / "seed0").glob(".checkpoint-*"))  # a later save clears them
     rows = [json.loads(x) for x in (run / "seed0" / "metrics.jsonl").read_text().splitlines()]
     steps = [r["env_steps"] for r in rows]
     assert steps == sorted(set(steps)) and steps[-1] == done + 2 * 32  # no repeated rows

@@ -137,6 +137,14 @@ def test_several_bodies_train_in_one_run(trained):
     assert [g["name"] for g in ck.meta["graph"]] == list(BODIES)
 
 
+def test_a_run_of_several_bodies_plots_a_curve_per_body(trained, tmp_path):
+    from nervenet_jax.plotting import plot_runs, run_bodies
+
+    assert run_bodies(trained) == list(BODIES)
+    out = plot_runs([trained], tmp_path / "curves.png")
+    assert out.stat().st_size > 0
+
+
 def test_a_several_body_checkpoint_on_each_body_and_zero_shot(trained, capsys):
     capsys.readouterr()
     assert main(["evaluate", str(trained), "--episodes", "2", "--max-steps", "5", "--json"]) == 0

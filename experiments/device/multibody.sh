@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Device call: one policy for several bodies. PLAN walkers: the bench record of the five-walker
+# Device call: one policy for several bodies. PLAN walkers (walkers-train: the training alone): the bench record of the five-walker
 # program (raw stepping of the five in one loop, NerveNet training, fast physics, 256 envs per
 # body), then NerveNet trained on the five walkers at once (3 seeds) until DEADLINE.
 # PLAN centipede468: NerveNet trained on CentipedeFour, Six and Eight at once (3 seeds) by the
@@ -13,10 +13,14 @@ start=$(date +%s)
 WALKERS=WalkerHalfHumanoid,WalkerHopper,WalkerOstrich,WalkerWolf,WalkerHorse
 RECIPE=(--num-envs 256 --unroll-length 8 --num-minibatches 8 --update-epochs 4 --prop-steps 2
         --profile fast --reset-pool 256 --message-passing dense --matmul-precision bf16x3
-        --edge-direction directed --obs-norm kind --checkpoint-every 50 --no-progress)
+        --edge-direction directed --obs-norm kind --checkpoint-every 20 --no-progress)
 log="$OUT/$plan.log"
 {
 case "$plan" in
+    walkers-train)  # the training alone
+        timeout -s KILL $(( deadline - 25 )) python3 -m nervenet_jax.cli train --env "$WALKERS" \
+            --model nervenet --seeds 0,1,2 --total-steps 5e6 "${RECIPE[@]}" \
+            --out "runs/nervenet-Walkers" ;;
     walkers)
         python3 -m nervenet_jax.cli bench --envs "${WALKERS//,/+}" --models nervenet \
             --profiles fast --num-envs 256 --unroll-length 8 --iterations 3 --raw-steps 64 \

@@ -349,7 +349,8 @@ def _write(record: dict, out_dir: str | Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     dev = device_slug(record["device"])
     v = variant(record)
-    name = (f"{dev}_{record['env']}_{record['model']}{'_' + v if v else ''}_"
+    env = record["env"].replace("+", "_")  # a program of several bodies: A_B_C
+    name = (f"{dev}_{env}_{record['model']}{'_' + v if v else ''}_"
             f"{record['profile']}_n{record['num_envs']}_s{record['seeds']}.json")
     path = out / name
     path.write_text(json.dumps(record, indent=1))

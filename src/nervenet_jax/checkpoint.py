@@ -75,9 +75,12 @@ def save(directory: str | os.PathLike, config: TrainConfig, params: Any,
 
 
 def _write_atomic(target: Path, arrays: dict[str, np.ndarray]) -> Path:
-    """Write ``arrays`` as an npz at ``target`` through a temporary file in its folder."""
+    """Write ``arrays`` as an npz at ``target`` through a temporary file in its folder (first
+    clearing any that a process killed mid-save left)."""
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
+    for stale in target.parent.glob(".checkpoint-*.tmp"):  # left by a process killed mid-save
+        stale.unlink(missing_ok=True)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".checkpoint-", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:

@@ -231,6 +231,25 @@ def _print_result(result: dict, deterministic: bool) -> None:
           f"   length mean {result['length_mean']:.1f} steps")
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    from nervenet_jax import checkpoint, evaluate, render
+
+    render.check_output(args.out)
+    if args.checkpoint == "random":
+        if not args.env:
+            raise UsageError("rendering the random policy needs --env NAME")
+        policy = evaluate.random_policy(args.env, args.profile, args.steps)
+    else:
+        ckpt = checkpoint.load(args.checkpoint, xml=args.xml)
+        policy = evaluate.policy_for(ckpt, args.env, args.transfer, args.profile, args.steps)
+    clip = render.render_policy(policy, args.out, args.steps, args.width, args.height,
+                                args.camera, args.every, not args.stochastic, args.seed)
+    print(f"wrote {clip.path}: {clip.frames} frames of {clip.width}x{clip.height}, "
+          f"{policy.model} on {policy.env.name}, reward {clip.reward:.1f} over {clip.steps} "
+          "steps")
+    return 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from nervenet_jax.plotting import plot_finetune, plot_runs
 
@@ -248,20 +267,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
-    from nervenet_jax import assets
     from nervenet_jax import graph as graph_lib
 
-    models = assets.all_models()
-    source = models.get(args.source, args.source)
-    if args.source not in models and not Path(args.source).exists() and \
-            not args.source.lstrip().startswith("<"):
+    known = envs.names()
+    if args.source in known or (envs.is_mjcf_path(args.source) and Path(args.source).is_file()):
+        # the graph a run sees: a body's own observation layout, an --xml file's generic one
+        g = envs.agent_graph(args.source, star=args.star)
+    elif Path(args.source).exists() or args.source.lstrip().startswith("<"):
+        g = graph_lib.from_mjcf(args.source, graph_lib.ObsSpec(), star=args.star)
+    else:
         raise UsageError(f"{args.source!r} is neither a known environment nor an MJCF file; "
-                         f"known environments: {', '.join(models)}")
-    from nervenet_jax import envs
-
-    obs_spec = envs.obs_spec(args.source) if args.source in models else graph_lib.ObsSpec()
-    g = graph_lib.from_mjcf(source, obs_spec, star=args.star,
-                            name=args.source if args.source in models else None)
+                         f"known environments: {', '.join(known)}")
     if args.json:
         print(json.dumps(g.to_dict()))
     else:
@@ -281,14 +297,20 @@ def cmd_graph(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_envs(args: argparse.Namespace) -> int:
+def _model_of(name: str):
     import mujoco
 
-    from nervenet_jax import assets, envs
+    from nervenet_jax import assets
+
+    return mujoco.MjModel.from_xml_string(assets.all_models()[name])
+
+
+def cmd_envs(args: argparse.Namespace) -> int:
+    from nervenet_jax.envs import gym as gym_tasks
 
     rows = []
-    for name, xml in assets.all_models().items():
-        m = mujoco.MjModel.from_xml_string(xml)
+    for name in envs.names():
+        m = gym_tasks.load(name) if envs.family(name) == "Gym" else _model_of(name)
         spec = envs.obs_spec(name)
         rows.append({"name": name, "family": envs.family(name), "observation_size":
                      spec.size(m), "action_size": int(m.nu), "bodies": int(m.nbody)})
@@ -397,6 +419,27 @@ def build_parser() -> argparse.ArgumentParser:
     add_backend_flag(e)
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(fn=cmd_evaluate)
+
+    r = sub.add_parser("render", help="a video of a checkpoint (or 'random') on a body: mp4 "
+                       "or GIF, off-screen, the camera following the body")
+    r.add_argument("checkpoint", help="run directory, checkpoint directory or file, or 'random'")
+    r.add_argument("--env", help="body (default: the one it was trained on); zero-shot on "
+                   "another of its family")
+    r.add_argument("--xml", metavar="PATH", help="the MJCF file of a checkpoint trained with "
+                   "--xml")
+    r.add_argument("--out", default="rollout.mp4", help="FILE.mp4 or FILE.gif")
+    r.add_argument("--steps", type=number, default=1000, help="env steps (the episode's end "
+                   "stops it sooner)")
+    r.add_argument("--every", type=number, default=1, help="keep every N-th frame")
+    r.add_argument("--width", type=number, default=320)
+    r.add_argument("--height", type=number, default=240)
+    r.add_argument("--camera", choices=["track", "side"], default="track")
+    r.add_argument("--profile", choices=["faithful", "fast"], default="faithful")
+    r.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")
+    r.add_argument("--stochastic", action="store_true", help="sample actions (default: the "
+                   "policy mean)")
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(fn=cmd_render)
 
     from nervenet_jax.robustness import add_command
 

@@ -132,12 +132,30 @@ def _draw_runs(ax, runs: list[str | Path], metric: str,
         ax.fill_between(x, mean - std, mean + std, alpha=0.25, color=line.get_color(), lw=0)
 
 
+def run_bodies(run: str | Path) -> list[str]:
+    """The bodies a run folder trained on (its ``config.json``; [] when it has none)."""
+    file = Path(run) / "config.json"
+    if not file.is_file():
+        return []
+    env = json.loads(file.read_text()).get("config", {}).get("env", {})
+    return [x.strip() for x in str(env.get("name", "")).split(",") if x.strip()]
+
+
 def plot_runs(runs: list[str | Path], out: str | Path, metric: str = "episode_return",
               labels: list[str] | None = None) -> Path:
-    """Learning curves: for each run, the mean over its seeds and a band of one std."""
+    """Learning curves: for each run, the mean over its seeds and a band of one std; a run of
+    several bodies draws one curve per body (``<body>/<metric>``)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    _draw_runs(ax, runs, metric, labels)
+    for k, run in enumerate(runs):
+        bodies = run_bodies(run)
+        label = labels[k] if labels else None
+        if len(bodies) > 1:
+            for body in bodies:
+                _draw_runs(ax, [run], f"{body}/{metric}",
+                           [f"{label + ': ' if label else ''}{body}"])
+        else:
+            _draw_runs(ax, [run], metric, [label] if label else None)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(metric.replace("_", " "))
     ax.grid(alpha=0.3)

@@ -8,6 +8,7 @@ import mujoco
 
 from nervenet_jax import assets
 from nervenet_jax import graph as graph_lib
+from nervenet_jax.envs import gym as gym_tasks
 from nervenet_jax.envs import host
 from nervenet_jax.envs.base import (
     METRIC_KEYS,
@@ -46,8 +47,14 @@ _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 
 
 def names() -> list[str]:
-    """Every registered environment name."""
-    return list(assets.all_models())
+    """Every registered environment name: the NerveNet bodies, then Figure 5.1's Gymnasium
+    tasks (``envs/gym.py``, where the ``gymnasium`` package is installed)."""
+    try:
+        gym_tasks.assets_dir()
+        standard = list(gym_tasks.SPECS)
+    except ValueError:
+        standard = []
+    return list(assets.all_models()) + standard
 
 
 def family(name: str) -> str:
@@ -55,6 +62,8 @@ def family(name: str) -> str:
     kinds; ``Mjcf`` for a body from a file."""
     if is_mjcf_path(name):
         return "Mjcf"
+    if name in gym_tasks.SPECS:
+        return "Gym"
     for prefix in ("CpCentipede", "Centipede", "Snake", "Walker"):
         if name.startswith(prefix):
             return prefix
@@ -67,6 +76,8 @@ def obs_spec(name: str) -> ObsSpec:
     fam = family(name)
     if fam == "Mjcf":
         return observation_spec(load_file(name))
+    if fam == "Gym":
+        return gym_tasks.SPECS[name].obs
     return ObsSpec(1 if fam == "Walker" else 2, cfrc_ext=fam in ("Centipede", "CpCentipede"))
 
 
@@ -76,6 +87,8 @@ def agent_graph(name: str, star: bool = False) -> AgentGraph:
     if is_mjcf_path(name):
         model = load_file(name)
         return graph_lib.from_mjcf(model, observation_spec(model), star=star, name=name)
+    if name in gym_tasks.SPECS:
+        return graph_lib.from_mjcf(gym_tasks.load(name), obs_spec(name), star=star, name=name)
     models = assets.all_models()
     if name not in models:
         raise ValueError(_unknown(name))
@@ -108,6 +121,8 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
         raise ValueError(f"max_steps must be positive, got {max_steps}")
     if is_mjcf_path(name):
         mj_model = load_file(name)
+    elif name in gym_tasks.SPECS:
+        mj_model = gym_tasks.load(name)
     else:
         models = assets.all_models()
         if name not in models:
@@ -128,6 +143,9 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
                               **overrides)
         if task:
             raise ValueError(f"{name} has its own task; task options apply to an MJCF file")
+        if fam == "Gym":
+            return gym_tasks.GymTask(frame_skip=frame_skip or gym_tasks.SPECS[name].frame_skip,
+                                     obs_spec=obs_spec(name), **common, **overrides)
         if fam == "Walker":
             return Walker(frame_skip=frame_skip or 4, obs_spec=obs_spec(name), **common,
                           **overrides)

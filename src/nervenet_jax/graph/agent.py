@@ -35,15 +35,23 @@ _JOINT_TRANSMISSIONS = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_
 class ObsSpec(NamedTuple):
     """Layout of the flat observation: ``[qpos[qpos_skip:], qvel, clip(cfrc_ext)?]``.
 
-    ``cfrc_ext`` (when present) is the 6-vector of every body, the world body included.
+    ``cfrc_ext`` (when present) is the 6-vector of every body, the world body included unless
+    ``cfrc_world`` is False (Gymnasium's Ant leaves it out).
     """
 
     qpos_skip: int = 2
     cfrc_ext: bool = True
+    cfrc_world: bool = True
+
+    @property
+    def first_cfrc_body(self) -> int:
+        """The body whose contact forces come first in the observation."""
+        return 0 if self.cfrc_world else 1
 
     def size(self, model: mujoco.MjModel) -> int:
         """Length of the flat observation of ``model``."""
-        return model.nq - self.qpos_skip + model.nv + (6 * model.nbody if self.cfrc_ext else 0)
+        bodies = model.nbody - self.first_cfrc_body
+        return model.nq - self.qpos_skip + model.nv + (6 * bodies if self.cfrc_ext else 0)
 
 
 def edge_type_id(type_a: str, type_b: str) -> int:
@@ -218,7 +226,8 @@ def from_mjcf(
         return qpos + [qvel_offset + i for i in range(va, va + _QVEL_SIZE[jt])]
 
     def body_obs(b: int) -> list[int]:
-        return list(range(cfrc_offset + 6 * b, cfrc_offset + 6 * b + 6)) if obs_spec.cfrc_ext \
+        at = cfrc_offset + 6 * (b - obs_spec.first_cfrc_body)
+        return list(range(at, at + 6)) if obs_spec.cfrc_ext and b >= obs_spec.first_cfrc_body \
             else []
 
     names, types, kinds, joints, obs = [], [], [], [], []

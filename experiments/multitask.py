@@ -1,0 +1,68 @@
+"""Table 5.2: a policy trained on several bodies at once, evaluated on each of them and
+zero-shot on held-out bodies, every seed; one record per folder.
+
+    python experiments/multitask.py checkpoints/nervenet/Walkers --zero-shot WalkerKangaroo
+
+writes ``benchmarks/results/multitask/<model>-<folder name>.json``: per seed and body the mean
+reward of 100 episodes (``faithful`` physics, C MuJoCo, evaluation seed 0), and the means over
+seeds beside the paper's multi-task numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nervenet_jax import checkpoint, evaluate
+
+OUT = Path("benchmarks/results/multitask")
+# Table 5.2's multi-task NerveNet rewards (the paper's goal for this project's runs)
+PAPER = {"WalkerHalfHumanoid": 2536.5, "WalkerHopper": 2113.6, "WalkerOstrich": 1714.6,
+         "WalkerWolf": 2054.5, "WalkerHorse": 2343.6}
+
+
+def run_folder(folder: Path, zero_shot: list[str], episodes: int, seed: int) -> dict:
+    seeds = checkpoint.load_seeds(folder)
+    first = next(iter(seeds.values()))
+    bodies = list(first.config.env.names) + zero_shot
+    rows: dict[str, dict[str, float]] = {}
+    for s, ck in seeds.items():
+        rows[str(s)] = {}
+        for body in bodies:
+            t0 = time.perf_counter()
+            policy = evaluate.policy_for(ck, body, profile="faithful")
+            res = evaluate.evaluate(policy, episodes, seed=seed)
+            rows[str(s)][body] = res["reward_mean"]
+            print(f"[{folder} seed {s}] {body}: {res['reward_mean']:.1f} "
+                  f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    means = {b: float(np.mean([r[b] for r in rows.values()])) for b in bodies}
+    return {"folder": str(folder), "model": first.config.network.model,
+            "trained_on": list(first.config.env.names), "zero_shot": zero_shot,
+            "env_steps_per_body": first.meta.get("env_steps"), "episodes": episodes,
+            "eval_seed": seed, "profile": "faithful", "backend": "mujoco", "seeds": rows,
+            "mean": means, "paper_multitask_nervenet": PAPER}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("folders", nargs="+", type=Path, help="folders of seed<k>/ checkpoints")
+    p.add_argument("--zero-shot", default="", help="comma-separated held-out bodies")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    p.add_argument("--out", type=Path, default=OUT)
+    args = p.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    held_out = [x for x in args.zero_shot.split(",") if x]
+    for folder in args.folders:
+        rec = run_folder(folder, held_out, args.episodes, args.seed)
+        (args.out / f"{rec['model']}-{folder.name}.json").write_text(json.dumps(rec, indent=1))
+        print(json.dumps(rec["mean"]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""Figure 5.1's tasks step as Gymnasium's v5 envs do: from the same state and actions, the same
+observations, rewards and terminations (C MuJoCo, the evaluation path; the MJX env shares its
+task hooks, held to C MuJoCo by the other env tests and checked here on one task)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nervenet_jax import envs
+
+gym = pytest.importorskip("gymnasium")
+TASKS = ["HalfCheetah", "Hopper", "Walker2d", "Swimmer", "Ant", "InvertedPendulum"]
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_a_task_steps_as_gymnasium_v5(name):
+    ours = envs.make(name)
+    theirs = gym.make(f"{name}-v5").unwrapped
+    obs0, _ = theirs.reset(seed=3)
+    host = envs.host.HostEnv(ours, 1, threads=1)
+    rng = np.random.default_rng(0)
+    try:
+        host.reset(jax.random.PRNGKey(0)[None])
+        qpos, qvel = theirs.data.qpos.copy(), theirs.data.qvel.copy()
+        host._place(np.arange(1), qpos[None], qvel[None])
+        start = host._start(host._gather())
+        host.x = np.asarray(start[1])
+        np.testing.assert_allclose(np.asarray(start[0])[0], obs0, rtol=1e-4, atol=1e-4)
+        low, high = ours.ctrl_low, ours.ctrl_high
+        for t in range(25):
+            action = rng.uniform(-1, 1, ours.action_size).astype(np.float32)
+            ctrl = low + (action + 1) * 0.5 * (high - low)
+            obs, reward, terminated, _, _ = theirs.step(ctrl)
+            res = host.step(action[None])
+            np.testing.assert_allclose(res.obs[0], obs, rtol=1e-3, atol=1e-3, err_msg=f"t={t}")
+            assert abs(float(res.reward[0]) - reward) < 1e-3 * max(1.0, abs(reward)), t
+            assert bool(res.terminated[0]) == terminated, t
+            if terminated:
+                break
+    finally:
+        host.close()
+        theirs.close()
+
+
+def test_the_tasks_are_registered_with_their_sizes():
+    sizes = {n: (envs.make(n).observation_size, envs.make(n).action_size) for n in TASKS}
+    assert sizes == {"HalfCheetah": (17, 6), "Hopper": (11, 3), "Walker2d": (17, 6),
+                     "Swimmer": (8, 2), "Ant": (105, 8), "InvertedPendulum": (4, 1)}
+    for n in TASKS:
+        g = envs.agent_graph(n)
+        assert g.observation_size == sizes[n][0] and g.action_size == sizes[n][1]
+        covered = np.concatenate([o for o in g.node_obs if o.size])
+        assert covered.max() < sizes[n][0]
+    assert set(TASKS) <= set(envs.names()) and envs.family("Ant") == "Gym"
+
+
+def test_the_mjx_env_of_a_task_steps_as_c_mujoco(quick_jit):
+    env = envs.make("Hopper", profile="fast")
+    state = quick_jit(env.reset)(jax.random.PRNGKey(1))
+    action = jnp.full((env.action_size,), 0.3)
+    nxt = quick_jit(env.step)(state, action)
+    host = envs.host.HostEnv(env, 1, threads=1)
+    try:
+        host.reset(jax.random.PRNGKey(0)[None])
+        host._place(np.arange(1), np.asarray(state.data.qpos)[None],
+                    np.asarray(state.data.qvel)[None])
+        host.x = np.asarray(host._start(host._gather())[1])
+        res = host.step(np.asarray(action)[None])
+    finally:
+        host.close()
+    np.testing.assert_allclose(res.obs[0], nxt.obs, rtol=1e-3, atol=1e-3)
+    assert abs(float(res.reward[0]) - float(nxt.reward)) < 1e-3
