@@ -6,6 +6,11 @@ import functools
 import os
 from pathlib import Path
 
+# Off-screen rendering (tests/test_render.py): MuJoCo picks its OpenGL platform at its first
+# import, which may come before nervenet_jax's (which makes the same choice).
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
+
 import jax
 import pytest
 

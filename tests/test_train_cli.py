@@ -213,7 +213,7 @@ def test_invalid_configs_are_rejected_before_compiling():
                      (dict(num_envs=0), "--num-envs"), (dict(unroll_length=0), "--unroll-length"),
                      (dict(num_minibatches=3), "--num-minibatches.*divisible"),
                      (dict(num_envs=3, num_minibatches=4, unroll_length=1), "divisible"),
-                     (dict(model="gpt"), "--model"), (dict(env="Ant"), "--env"),
+                     (dict(model="gpt"), "--model"), (dict(env="Ant3"), "--env"),
                      (dict(model="random"), "random"), (dict(gamma=0.0), "--gamma"),
                      (dict(gamma=1.5), "--gamma"), (dict(learning_rate=float("nan")), "--learn"),
                      (dict(lr_schedule="cosine"), "--lr-schedule"),

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +22,9 @@ from nervenet_jax import envs
 from nervenet_jax import graph as graph_lib
 from nervenet_jax.models import Network
 from nervenet_jax.ppo import RunningStats, init_stats, normalize, pool_stats, update_stats
+
+if TYPE_CHECKING:
+    from nervenet_jax.factory import Setup
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -40,7 +43,7 @@ class BodySet:
     groups: tuple[np.ndarray, ...] | None = None
 
     @classmethod
-    def from_setup(cls, setup: Any, pooled: bool) -> BodySet:
+    def from_setup(cls, setup: Setup, pooled: bool) -> BodySet:
         size = setup.padded.observation_size
         groups = tuple(graph_lib.observation_groups(g, size) for g in setup.graphs) \
             if pooled else None

@@ -90,12 +90,10 @@ def _several_bodies_policy(ckpt: Checkpoint, env_name: str | None, transfer: str
                          "with nervenet or treenet")
     graphs = factory.agent_graphs(cfg)
     kinds = factory.padded_graph(cfg, graphs).kinds
-    single = cfg.replace(env=env_name)
 
     def body(b: int) -> tuple[Any, RunningStats]:
         """Body ``b``'s parameters and normaliser, cut to its own sizes."""
-        net = factory.network(single.replace(env=bodies[b]), graph_lib.pad(graphs[b],
-                                                                            kinds=kinds))
+        net = factory.network(cfg, graph_lib.pad(graphs[b], kinds=kinds))
         params = (models.body_params(ckpt.params, b) if model in models.MULTITASK_MLPS
                   else ckpt.params)
         params = models.pad_params(params, net.init(jax.random.PRNGKey(1)))
@@ -107,13 +105,13 @@ def _several_bodies_policy(ckpt: Checkpoint, env_name: str | None, transfer: str
     clip = cfg.network.obs_clip
     if env_name in bodies:
         b = bodies.index(env_name)
-        net = factory.network(single, graph_lib.pad(graphs[b], kinds=kinds))
+        net = factory.network(cfg, graph_lib.pad(graphs[b], kinds=kinds))
         return Policy(env, net, *body(b), clip, model)
     if model not in models.GRAPH_MODELS:
         raise ValueError(f"a {model} checkpoint has layers per body: it drives only its own "
                          f"bodies ({', '.join(bodies)}); zero-shot needs nervenet or treenet")
     dst = factory.agent_graph(env_name, model)
-    net = factory.network(single, graph_lib.pad(dst, kinds=kinds))  # new kinds: ValueError
+    net = factory.network(cfg, graph_lib.pad(dst, kinds=kinds))  # new kinds: ValueError
     # the source body: the one sharing most node kinds with the target (the first on ties)
     b = max(range(len(bodies)), key=lambda i: (len(set(graphs[i].node_kinds)
                                                    & set(dst.node_kinds)), -i))
