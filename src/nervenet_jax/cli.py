@@ -231,25 +231,6 @@ def _print_result(result: dict, deterministic: bool) -> None:
           f"   length mean {result['length_mean']:.1f} steps")
 
 
-def cmd_render(args: argparse.Namespace) -> int:
-    from nervenet_jax import checkpoint, evaluate, render
-
-    render.check_output(args.out)
-    if args.checkpoint == "random":
-        if not args.env:
-            raise UsageError("rendering the random policy needs --env NAME")
-        policy = evaluate.random_policy(args.env, args.profile, args.steps)
-    else:
-        ckpt = checkpoint.load(args.checkpoint, xml=args.xml)
-        policy = evaluate.policy_for(ckpt, args.env, args.transfer, args.profile, args.steps)
-    clip = render.render_policy(policy, args.out, args.steps, args.width, args.height,
-                                args.camera, args.every, not args.stochastic, args.seed)
-    print(f"wrote {clip.path}: {clip.frames} frames of {clip.width}x{clip.height}, "
-          f"{policy.model} on {policy.env.name}, reward {clip.reward:.1f} over {clip.steps} "
-          "steps")
-    return 0
-
-
 def cmd_plot(args: argparse.Namespace) -> int:
     from nervenet_jax.plotting import plot_finetune, plot_runs
 
@@ -420,27 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(fn=cmd_evaluate)
 
-    r = sub.add_parser("render", help="a video of a checkpoint (or 'random') on a body: mp4 "
-                       "or GIF, off-screen, the camera following the body")
-    r.add_argument("checkpoint", help="run directory, checkpoint directory or file, or 'random'")
-    r.add_argument("--env", help="body (default: the one it was trained on); zero-shot on "
-                   "another of its family")
-    r.add_argument("--xml", metavar="PATH", help="the MJCF file of a checkpoint trained with "
-                   "--xml")
-    r.add_argument("--out", default="rollout.mp4", help="FILE.mp4 or FILE.gif")
-    r.add_argument("--steps", type=number, default=1000, help="env steps (the episode's end "
-                   "stops it sooner)")
-    r.add_argument("--every", type=number, default=1, help="keep every N-th frame")
-    r.add_argument("--width", type=number, default=320)
-    r.add_argument("--height", type=number, default=240)
-    r.add_argument("--camera", choices=["track", "side"], default="track")
-    r.add_argument("--profile", choices=["faithful", "fast"], default="faithful")
-    r.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")
-    r.add_argument("--stochastic", action="store_true", help="sample actions (default: the "
-                   "policy mean)")
-    r.add_argument("--seed", type=int, default=0)
-    r.set_defaults(fn=cmd_render)
+    from nervenet_jax.render import add_command as add_render
 
+    add_render(sub)
     from nervenet_jax.robustness import add_command
 
     add_command(sub)
