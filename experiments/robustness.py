@@ -3,7 +3,8 @@ trained agents, one record per folder.
 
     python experiments/robustness.py checkpoints/nervenet/CentipedeSix checkpoints/mlp/CentipedeSix
 
-writes ``benchmarks/results/robustness/<model>-<Env>.json``: per seed the base reward and the
+writes ``benchmarks/results/robustness/<set>-<Env>.json`` (``<set>``: the folder above,
+``nervenet``, ``mlp``, ``nervenet-undirected`` ...): per seed the base reward and the
 perturbed / base ratios of the paper's sweep (mass x0.95 .. 0.75, strength x1.25 .. 2.25), 100
 episodes each under ``faithful`` physics with C MuJoCo, and the means over seeds.
 """
@@ -57,7 +58,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     for folder in args.folders:
         rec = run_folder(folder, args.episodes, args.seed, args.env)
-        name = f"{rec['model']}-{rec['env']}.json"
+        name = f"{folder.parent.name}-{rec['env']}.json"  # checkpoints/<set>/<Env>
         (args.out / name).write_text(json.dumps(rec, indent=1))
         print(f"{folder}: base {rec['base_reward']:.1f}, mass {rec['mass_mean']:.1%}, "
               f"strength {rec['strength_mean']:.1%} (mean of {len(rec['seeds'])} seeds)")
