@@ -175,6 +175,17 @@ def test_cli_train_and_evaluate_an_xml_body(quadruped, tmp_path, capsys):
     assert main(["evaluate", str(out), "--xml", str(changed), "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert "not the file this run was trained on" in err and len(err.splitlines()) == 1
+    # zero-shot onto another MJCF body of the same node kinds (thicker legs), and the source's
+    # file located by --xml; a body of unknown kinds is one line, exit 2
+    assert main(["transfer", "--from", str(out), "--xml", str(moved), "--to", str(changed),
+                 "--episodes", "2", "--max-steps", "5"]) == 0
+    table = json.loads(capsys.readouterr().out)
+    assert [r["scheme"] for r in table["rows"]] == ["nervenet", "random"]
+    assert table["rows"][0]["target"] == str(changed) and table["rows"][0]["episodes"] == 2
+    assert main(["transfer", "--from", str(out), "--xml", str(moved), "--to", "SnakeThree",
+                 "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "node kinds" in err and len(err.splitlines()) == 1
 
 
 @pytest.mark.parametrize("argv,message", [

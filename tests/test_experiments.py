@@ -309,3 +309,26 @@ def test_pick_checkpoints_lists_candidates_from_a_step_and_picks_per_seed(tmp_pa
                                         "seed1": str(tmp_path / "seed1")}
     with pytest.raises(ValueError, match="no seed"):
         pick.candidates(tmp_path / "seed0", 0)
+
+
+def test_interpret_finds_the_period_and_phases_of_a_synthetic_gait():
+    """Hip states that circle with period 12 steps, same-side neighbours half a cycle apart
+    and the right hips a quarter behind the left: the analysis reads the period and the
+    phases within a side back."""
+    interpret = _script("interpret")
+    names = ["torso_0"] + [f"{'left' if k % 2 == 0 else 'right'}hip_{k}" for k in range(6)]
+    t = np.arange(600)
+    rng = np.random.default_rng(0)
+    basis = rng.normal(size=(2, 16))
+    states = np.zeros((len(t), len(names), 16))
+    for k in range(6):
+        shift = 0.5 * (k // 2) + (0.25 if k % 2 else 0.0)
+        ang = 2 * np.pi * (t / 12.0 - shift)
+        states[:, 1 + k] = np.stack([np.cos(ang), np.sin(ang)], 1) @ basis
+    res = interpret.analyse(states + 0.01 * rng.normal(size=states.shape), names, skip=50)
+    assert abs(res["period_steps"] - 12.0) < 0.3
+    assert all(abs(x - 0.5) < 0.05 for x in res["phase_same_side"])
+    assert all(abs(x - 0.5 * (k // 2) % 1.0) < 0.05 for k, x in
+               enumerate(res["phase_vs_front_leg"]))
+    assert res["between_leg_variance"]["left"] < 0.01  # every leg on one circle
+    assert sum(res["explained_variance"]["left"]) > 0.95

@@ -48,6 +48,7 @@ class BenchPlan:
     reset_pool: int = 0
     rk4_loop: tuple[str, ...] = (PerfConfig.rk4_loop,)
     iterations_per_call: int = 0
+    devices: tuple[int, ...] = (1,)
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> BenchPlan:
@@ -64,7 +65,8 @@ class BenchPlan:
                    typed_matmul=args.typed_matmul, layout=args.layout,
                    weight_grad=split(args.weight_grad), prop_loop=split(args.prop_loop),
                    reset_pool=args.reset_pool, rk4_loop=split(args.rk4_loop),
-                   iterations_per_call=args.iterations_per_call)
+                   iterations_per_call=args.iterations_per_call,
+                   devices=tuple(int(x) for x in split(args.devices)))
 
 
 def add_bench_flags(p: argparse.ArgumentParser) -> None:
@@ -113,6 +115,9 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
                    help="time training as `train` runs it by default: calls of N iterations, "
                    "metrics read back after each (0: make_train's one program, no host "
                    "callbacks); compile_s then counts both programs of the calls")
+    p.add_argument("--devices", default="1", help="comma-separated device counts training is "
+                   "split over (--num-envs is then per device: N devices train N times the "
+                   "envs); each count's record gives its scaling efficiency against one device")
     p.add_argument("--out", default=RECORDS, help="folder for the JSON records")
     p.add_argument("--render", metavar="RECORDS", default=None,
                    help="run nothing: render the records of this folder into --doc (a table "
@@ -242,38 +247,40 @@ def run(plan: BenchPlan, out_dir: str | Path | None = RECORDS) -> list[dict]:
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
-                one_seed_wall: dict[tuple[str, ...], float] = {}
+                walls: dict[tuple, float] = {}  # (variant, seeds, devices) -> wall, steps/s
+                speeds: dict[tuple, float] = {}
                 variants = [(m, mp, prec, wg, loop) for m in models
                             for mp in (plan.message_passing if m != "mlp" else ("segment",))
                             for prec in plan.matmul_precision for wg in plan.weight_grad
                             for loop in (plan.prop_loop if m != "mlp" else plan.prop_loop[:1])]
-                for model, mp, prec, wg, loop in variants:
-                    for s in plan.seeds:
-                        cfg = TrainConfig.from_flat(env=env_name.replace("+", ","),
-                                          model=model, num_envs=n,
-                                          unroll_length=plan.unroll_length,
-                                          total_steps=n * plan.unroll_length * plan.iterations,
-                                          profile=profile, batch_mode=plan.batch_mode,
-                                          num_minibatches=4, update_epochs=4,
-                                          prop_steps=plan.prop_steps, message_passing=mp,
-                                          matmul_precision=prec,
-                                          typed_matmul=plan.typed_matmul,
-                                          layout=plan.layout, weight_grad=wg,
-                                          prop_loop=loop, reset_pool=plan.reset_pool,
-                                          rk4_loop=rk4 or PerfConfig.rk4_loop)
-                        tr = training(cfg, s, plan.iterations_per_call)
-                        if s == 1:
-                            one_seed_wall[(model, mp, prec, wg, loop)] = tr["train_wall_s"]
-                        if s > 1 and (model, mp, prec, wg, loop) in one_seed_wall:
-                            tr["wall_ratio_vs_one_seed"] = (
-                                tr["train_wall_s"] / one_seed_wall[(model, mp, prec, wg, loop)])
-                        if raw["raw_env_steps_per_s"]:
-                            tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / \
-                                raw["raw_env_steps_per_s"]
-                        records.append(_record(device, env_name, model, profile, n, s, raw, tr,
-                                               cfg))
-                        if out_dir is not None:
-                            _write(records[-1], out_dir)
+                for v, s, d in [(v, s, d) for v in variants for s in plan.seeds
+                                for d in plan.devices]:
+                    model, mp, prec, wg, loop = v
+                    cfg = TrainConfig.from_flat(
+                        env=env_name.replace("+", ","), model=model, num_envs=n * d, devices=d,
+                        unroll_length=plan.unroll_length,
+                        total_steps=n * d * plan.unroll_length * plan.iterations,
+                        profile=profile, batch_mode=plan.batch_mode, num_minibatches=4,
+                        update_epochs=4, prop_steps=plan.prop_steps, message_passing=mp,
+                        matmul_precision=prec, typed_matmul=plan.typed_matmul,
+                        layout=plan.layout, weight_grad=wg, prop_loop=loop,
+                        reset_pool=plan.reset_pool, rk4_loop=rk4 or PerfConfig.rk4_loop)
+                    tr = training(cfg, s, plan.iterations_per_call)
+                    walls[(v, s, d)] = tr["train_wall_s"]
+                    speeds[(v, s, d)] = tr["train_env_steps_per_s"]
+                    if d == 1 and s > 1 and (v, 1, 1) in walls:
+                        tr["wall_ratio_vs_one_seed"] = tr["train_wall_s"] / walls[(v, 1, 1)]
+                    if d > 1:
+                        tr.update(devices=d, num_envs_per_device=n)
+                        if (v, s, 1) in speeds:  # N devices against N times one device
+                            tr["scaling_efficiency"] = speeds[(v, s, d)] / d / speeds[(v, s, 1)]
+                    if raw["raw_env_steps_per_s"]:
+                        tr["train_over_raw"] = tr["train_env_steps_per_s"] / s / d / \
+                            raw["raw_env_steps_per_s"]
+                    records.append(_record(device, env_name, model, profile, n * d, s, raw, tr,
+                                           cfg))
+                    if out_dir is not None:
+                        _write(records[-1], out_dir)
                 if not models and out_dir is not None:
                     _write(records[-1], out_dir)
     return records
@@ -341,6 +348,8 @@ def variant(record: dict) -> str:
         parts.append(f"calls{record['iterations_per_call']}")
     if record.get("batch_mode") == "map":  # envs one at a time (deep bodies on CPU)
         parts.append("map")
+    if record.get("devices", 1) > 1:
+        parts.append(f"d{record['devices']}")
     return "_".join(parts)
 
 

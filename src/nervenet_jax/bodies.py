@@ -22,6 +22,7 @@ from nervenet_jax import envs
 from nervenet_jax import graph as graph_lib
 from nervenet_jax.models import Network
 from nervenet_jax.ppo import RunningStats, init_stats, normalize, pool_stats, update_stats
+from nervenet_jax.sharding import Layout
 
 if TYPE_CHECKING:
     from nervenet_jax.factory import Setup
@@ -32,7 +33,8 @@ class BodySet:
     """The batched envs of one or several bodies (``from_setup``).
 
     ``groups``: per body, the normaliser's pooling groups (``graph.observation_groups``) or
-    None for statistics per entry.
+    None for statistics per entry. ``layout``: the devices the env batch is split over (each
+    device steps its own envs).
     """
 
     batcheds: tuple[envs.Batched, ...]
@@ -41,14 +43,16 @@ class BodySet:
     obs_size: int
     multi: bool
     groups: tuple[np.ndarray, ...] | None = None
+    layout: Layout = Layout()
 
     @classmethod
-    def from_setup(cls, setup: Setup, pooled: bool) -> BodySet:
+    def from_setup(cls, setup: Setup, pooled: bool, layout: Layout | None = None) -> BodySet:
         size = setup.padded.observation_size
         groups = tuple(graph_lib.observation_groups(g, size) for g in setup.graphs) \
             if pooled else None
         return cls(setup.batcheds, tuple(e.name for e in setup.envs),
-                   tuple(e.action_size for e in setup.envs), size, setup.multi, groups)
+                   tuple(e.action_size for e in setup.envs), size, setup.multi, groups,
+                   layout or Layout())
 
     @property
     def count(self) -> int:
@@ -57,17 +61,20 @@ class BodySet:
     def begin(self, key: jax.Array, num_envs: int, pool_size: int) -> tuple[Any, Any]:
         """Every body's first states and reset pools (a tuple of each for several)."""
         if not self.multi:
-            return self.batcheds[0].begin(key, num_envs, pool_size)
+            state, pool = self.batcheds[0].begin(key, num_envs, pool_size)
+            return self.layout.batch(state), pool
         keys = jax.random.split(key, self.count)
         pairs = [b.begin(k, num_envs, pool_size) for b, k in zip(self.batcheds, keys)]
-        return tuple(p[0] for p in pairs), tuple(p[1] for p in pairs)
+        return tuple(self.layout.batch(p[0]) for p in pairs), tuple(p[1] for p in pairs)
 
     def step(self, state: Any, action: jax.Array, pool: Any) -> Any:
-        """One env step of every body; ``action`` has the padded action size."""
+        """One env step of every body; ``action`` has the padded action size. Each device
+        steps its own envs (``Layout.local``); the reset pool is replicated."""
         if not self.multi:
-            return self.batcheds[0].step(state, action[..., :self.action_sizes[0]], pool)
-        return tuple(b.step(s, action[i, ..., :n], p) for i, (b, s, n, p) in
-                     enumerate(zip(self.batcheds, state, self.action_sizes, pool)))
+            return self.layout.local(self.batcheds[0].step, 2)(
+                state, action[..., :self.action_sizes[0]], pool)
+        return tuple(self.layout.local(b.step, 2)(s, action[i, ..., :n], p) for i, (b, s, n, p)
+                     in enumerate(zip(self.batcheds, state, self.action_sizes, pool)))
 
     def gather(self, state: Any, field: Callable[[envs.State], jax.Array],
                observation: bool = False) -> jax.Array:

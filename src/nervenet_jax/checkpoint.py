@@ -195,9 +195,10 @@ def seed_files(path: str | os.PathLike) -> dict[int, Path]:
             if f.parent.name[4:].isdigit()}
 
 
-def load_seeds(path: str | os.PathLike, seeds: Sequence[int] | None = None
-               ) -> dict[int, Checkpoint]:
-    """The per-seed checkpoints of a run directory (``seeds=None``: every ``seed<k>/``).
+def load_seeds(path: str | os.PathLike, seeds: Sequence[int] | None = None,
+               xml: str | os.PathLike | None = None) -> dict[int, Checkpoint]:
+    """The per-seed checkpoints of a run directory (``seeds=None``: every ``seed<k>/``);
+    ``xml``: where the MJCF file of an ``--xml`` run lies now (see ``load``).
 
     Raises ``ValueError`` naming what is missing.
     """
@@ -210,7 +211,7 @@ def load_seeds(path: str | os.PathLike, seeds: Sequence[int] | None = None
     if missing:
         raise ValueError(f"{path} has no checkpoint for seed(s) {missing}; it has seeds "
                          f"{sorted(found)}")
-    return {s: load(found[s]) for s in wanted}
+    return {s: load(found[s], xml) for s in wanted}
 
 
 def _fill(template: Any, prefix: str, arrays: dict[str, np.ndarray], file: Path) -> Any:

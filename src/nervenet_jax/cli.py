@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from nervenet_jax import driver, envs
+from nervenet_jax import driver, envs, sharding
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.flags import (
     add_backend_flag,
@@ -102,6 +102,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from nervenet_jax.driver import run_training
 
+    sharding.initialize(args.coordinator, args.num_processes, args.process_id)
     backend = jax.default_backend()
     resume, target = None, None
     if args.resume:
@@ -155,7 +156,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     total = cfg.num_iterations * cfg.steps_per_iteration * len(seeds) * len(bodies)
     print(f"done in {result['wall_s']:.1f} s ({total / result['wall_s']:.0f} env steps/s over "
           f"all seeds); final return by seed {finals}; best seed {result['best_seed']}")
-    print(f"checkpoints: {out}/seed*/checkpoint.npz, best: {out}/best/checkpoint.npz")
+    if jax.process_index() == 0:  # of several processes, the first writes the run
+        print(f"checkpoints: {out}/seed*/checkpoint.npz, best: {out}/best/checkpoint.npz")
     return 0
 
 
@@ -361,7 +363,8 @@ def cmd_transfer(args: argparse.Namespace) -> int:
                          finetune_overrides=overrides, scratch=args.scratch,
                          seeds=_seeds_arg(args.seeds),
                          log=lambda line: print(f"[transfer] {line}", file=sys.stderr,
-                                                flush=True), iterations_per_call=calls)
+                                                flush=True), iterations_per_call=calls,
+                         xml=args.xml)
     print(json.dumps(table, indent=1))
     return 0
 
@@ -382,6 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--xml", metavar="PATH", help="train on this MJCF file (the generic "
                    "locomotion task; --task sets its options) instead of --env")
     add_calls_flags(t)
+    sharding.add_distributed_flags(t.add_argument_group("several processes (hosts)"))
     add_config_flags(t)
     t.set_defaults(fn=cmd_train)
 
@@ -410,7 +414,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     tr = sub.add_parser("transfer", help="zero-shot (and fine-tuned) transfer of a checkpoint")
     tr.add_argument("--from", dest="source", required=True, help="checkpoint or run directory")
-    tr.add_argument("--to", required=True, help="comma-separated target environments")
+    tr.add_argument("--to", required=True, help="comma-separated target environments or MJCF "
+                    "files (NerveNet / TreeNet, node kinds the checkpoint knows)")
+    tr.add_argument("--xml", metavar="PATH", help="the MJCF file of a checkpoint trained with "
+                    "--xml, where it now lies (it must be the same file)")
     tr.add_argument("--models", default=None, help="transfer schemes: for MLP checkpoints "
                     "mlpaa,mlpp (default both); ignored for NerveNet/TreeNet")
     tr.add_argument("--episodes", type=number, default=100)

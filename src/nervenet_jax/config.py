@@ -206,10 +206,13 @@ class RunConfig:
         "seeds trained at once in one program"))
     checkpoint_every: int = dataclasses.field(default=0, metadata=_doc(
         "save every N iterations (0: at the end only)"))
+    devices: int = dataclasses.field(default=0, metadata=_doc(
+        "devices the run is split over (seeds, then each seed's envs; 0: every accelerator, "
+        "1 on CPU); the same key trains the same run on any count"))
 
     def validate(self) -> None:
         _positive(self, "total_steps", "num_envs", "unroll_length")
-        _non_negative(self, "checkpoint_every")
+        _non_negative(self, "checkpoint_every", "devices")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"--seeds needs distinct integers, got {list(self.seeds)}")
 

@@ -20,6 +20,7 @@ import numpy as np
 from nervenet_jax import checkpoint, factory
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.ppo import OptimizerState
+from nervenet_jax.sharding import Layout, to_host
 from nervenet_jax.train import (
     Hyper,
     Init,
@@ -53,37 +54,50 @@ def compile_runs(config: TrainConfig, args: tuple, callback: MetricsCallback | N
     ``callback(run, iteration, metrics, seconds=...)`` after each call and the parameters to
     ``on_params`` at the end of a call in which a multiple of ``checkpoint_every`` falls. 0: the
     whole run as one program reporting by host callbacks (``make_train``), which no cache keeps.
+    The runs are split over ``config.run.devices`` devices (``layout_for``).
     """
     setup = setup or factory.make_setup(config)
     batching = batching or runs_batching()
+    layout = layout_for(config, len(args[0]), batching)
     t0 = time.perf_counter()
     if iterations_per_call:
         go = _compile_in_calls(config, iterations_per_call, args, callback, on_params, setup,
-                               batching)
+                               batching, layout)
     else:
         cb = None if callback is None else (lambda r, i, m: callback(r, i, m))
-        program = jax.jit(over_runs(make_train(config, cb, setup, on_params=on_params),
-                                    batching)).lower(*args).compile()
+        program = jax.jit(over_runs(make_train(config, cb, setup, on_params=on_params,
+                                               layout=layout), batching, layout)
+                          ).lower(*args).compile()
 
         def go() -> TrainState:
             return program(*args)[0]
     return Compiled(go, time.perf_counter() - t0)
 
 
+def layout_for(config: TrainConfig, runs: int, batching: str) -> Layout:
+    """The devices ``runs`` runs of ``config`` are split over (``--devices``)."""
+    return Layout.make(config.run.devices, runs, config.run.num_envs, batching == "vmap")
+
+
 def _compile_in_calls(config: TrainConfig, length: int, args: tuple,
                       callback: MetricsCallback | None, on_params: ParamsCallback | None,
-                      setup: factory.Setup, batching: str) -> Callable[[], TrainState]:
+                      setup: factory.Setup, batching: str, layout: Layout
+                      ) -> Callable[[], TrainState]:
     """The host loop of ``compile_runs`` in calls of ``length`` iterations (``seconds``: each
     iteration's share of its call's wall time, per run), compiled here, not in the loop."""
-    chunked = make_chunked(config, length, setup)
+    chunked = make_chunked(config, length, setup, layout)
     runs, every = len(args[0]), config.run.checkpoint_every
 
     def run(ts: TrainState, hyper: Hyper, pool: Any, first: jax.Array):
-        return over_runs(lambda t, h, p: chunked.run(t, h, p, first), batching)(ts, hyper, pool)
+        return over_runs(lambda t, h, p: chunked.run(t, h, p, first), batching, layout)(
+            ts, hyper, pool)
 
-    lowered = jax.jit(over_runs(chunked.start, batching)).lower(*args)
+    lowered = jax.jit(over_runs(chunked.start, batching, layout)).lower(*args)
     start = lowered.compile()
-    ts_info, pool_info = lowered.out_info
+    # the calls take the state as the start leaves it, split over the devices as it is
+    ts_info, pool_info = jax.tree_util.tree_map(
+        lambda info, where: jax.ShapeDtypeStruct(info.shape, info.dtype, sharding=where),
+        lowered.out_info, start.output_shardings)
     call = jax.jit(run, donate_argnums=0).lower(
         ts_info, args[1], pool_info, jax.ShapeDtypeStruct((), jnp.int32)).compile()
 
@@ -92,7 +106,7 @@ def _compile_in_calls(config: TrainConfig, length: int, args: tuple,
         for first in chunked.firsts():
             t0 = time.perf_counter()
             ts, metrics = call(ts, args[1], pool, jnp.int32(first))
-            metrics = jax.device_get(metrics)
+            metrics = to_host(metrics)
             n = min(chunked.length, chunked.num_iterations - first)
             # under lax.map the runs go one after another, each taking its share of the call
             seconds = (time.perf_counter() - t0) / n / (1 if batching == "vmap" else runs)
@@ -101,8 +115,8 @@ def _compile_in_calls(config: TrainConfig, length: int, args: tuple,
                     callback(r, first + j + 1, {k: float(v[r, j]) for k, v in metrics.items()},
                              seconds=seconds)
             if on_params is not None and every and (first + n) // every > first // every:
-                host = jax.device_get((ts.params, ts.obs_stats,
-                                       OptimizerState(ts.opt_state, ts.lr, ts.kl_coef)))
+                host = to_host((ts.params, ts.obs_stats,
+                                OptimizerState(ts.opt_state, ts.lr, ts.kl_coef)))
                 for r in range(runs):
                     params, stats, optimizer = jax.tree_util.tree_map(lambda x, r=r: x[r], host)
                     on_params(r, first + n, params, stats, optimizer)
@@ -272,9 +286,13 @@ def run_training(config: TrainConfig, out: str | Path | None = None,
     run is meant to reach (a later ``--resume`` without ``--total-steps`` goes on to it).
     With ``keep_snapshots`` every periodic checkpoint is also kept as
     ``seed<k>/snapshots/step<env steps>/``. ``iterations_per_call``: see ``compile_runs``.
-    Returns the compile time, the wall time and, per seed, the final metrics.
+    Returns the compile time, the wall time and, per seed, the final metrics. The runs are
+    split over ``config.run.devices`` devices; of several processes (``sharding.initialize``)
+    only the first writes ``out``.
     """
     config.validate()
+    if jax.process_index() != 0:
+        out = None
     seeds = list(config.run.seeds)
     if resume is not None and sorted(resume) != sorted(seeds):
         raise ValueError(f"resume has checkpoints for seeds {sorted(resume)}, the run trains "
@@ -339,11 +357,11 @@ def run_training(config: TrainConfig, out: str | Path | None = None,
     finally:
         writer.close()
     wall_s = time.perf_counter() - writer.start
+    host = to_host((state.params, state.obs_stats,
+                    OptimizerState(state.opt_state, state.lr, state.kl_coef)))
     finals = {}
     for k, s in enumerate(seeds):
-        params, stats, optimizer = jax.tree_util.tree_map(
-            lambda x, k=k: x[k], (state.params, state.obs_stats,
-                                  OptimizerState(state.opt_state, state.lr, state.kl_coef)))
+        params, stats, optimizer = jax.tree_util.tree_map(lambda x, k=k: x[k], host)
         finals[s] = {"final_return": recent_return(writer.rows.get(s, [])), "params": params,
                      "obs_stats": stats, "optimizer": optimizer}
         if out_dir is not None:
@@ -354,6 +372,7 @@ def run_training(config: TrainConfig, out: str | Path | None = None,
         f = finals[best]
         save(best, out_dir / "best", f["params"], f["obs_stats"], f["optimizer"], n_iter)
         summary = {"compile_s": compiled.compile_s, "wall_s": wall_s, "best_seed": best,
+                   **layout_for(config, len(seeds), batching).describe(),
                    "iterations_per_call": iterations_per_call,
                    "env_steps_per_seed": n_iter * spi, "device": device, **extra,
                    "final_return": {str(s): finals[s]["final_return"] for s in seeds}}

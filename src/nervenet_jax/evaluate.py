@@ -58,9 +58,12 @@ def policy_for(ckpt: Checkpoint, env_name: str | None = None, transfer: str | No
     if env_name == own:
         return Policy(env, factory.network(cfg, src_padded), ckpt.params, ckpt.obs_stats, clip,
                       model)
-    if envs.family(env_name).replace("Cp", "") != envs.family(own).replace("Cp", ""):
+    families = {envs.family(n).replace("Cp", "") for n in (env_name, own)}
+    mjcf = "Mjcf" in families and model != "mlp"  # graph models: the node kinds decide
+    if len(families) > 1 and not mjcf:
         raise ValueError(f"a {own} checkpoint cannot drive {env_name}: transfer works "
-                         "within one family of agents (Centipede/CpCentipede, or Snake)")
+                         "within one family of agents (Centipede/CpCentipede, or Snake), or "
+                         "for NerveNet and TreeNet onto an MJCF body of node kinds it knows")
     if model == "mlp" and transfer is None:
         raise ValueError(f"an MLP checkpoint trained on {own} cannot run {env_name} as it is "
                          "(different observation and action sizes): pass --transfer mlpaa or "

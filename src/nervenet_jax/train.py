@@ -27,6 +27,7 @@ from nervenet_jax.ppo import (
 )
 from nervenet_jax.ppo.losses import Batch
 from nervenet_jax.ppo.update import in_value_warmup, make_sgd
+from nervenet_jax.sharding import Layout
 
 
 class Hyper(NamedTuple):
@@ -116,12 +117,14 @@ def runs_batching(backend: str | None = None) -> str:
     return "map" if (backend or jax.default_backend()) == "cpu" else "vmap"
 
 
-def over_runs(train: Callable, batching: str | None = None) -> Callable:
+def over_runs(train: Callable, batching: str | None = None,
+              layout: Layout | None = None) -> Callable:
     """``train`` over a leading axis of runs in every argument, batched as ``batching`` says
-    (``vmap`` or ``map``; default ``runs_batching()``)."""
+    (``vmap`` or ``map``; default ``runs_batching()``); when ``layout`` splits vmapped runs
+    over devices, each device group trains its own runs (``Layout.over_runs``)."""
     batching = batching or runs_batching()
     if batching == "vmap":
-        return jax.vmap(train)
+        return jax.vmap(train) if layout is None else layout.over_runs(jax.vmap(train))
     if batching != "map":
         raise ValueError(f"unknown runs batching {batching!r}; choose 'vmap' or 'map'")
     return lambda *args: jax.lax.map(lambda xs: train(*xs), args)
@@ -153,7 +156,7 @@ class Program(NamedTuple):
 
 def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
                setup: factory.Setup | None = None, on_params: ParamsCallback | None = None,
-               ) -> Callable[..., tuple[TrainState, dict]]:
+               layout: Layout | None = None) -> Callable[..., tuple[TrainState, dict]]:
     """A pure ``train(key, hyper=None, init=None) -> (final TrainState, metrics per iteration)``.
 
     ``callback(run, iteration, metrics)`` is called on the host after every iteration (once per
@@ -161,10 +164,11 @@ def make_train(config: TrainConfig, callback: MetricsCallback | None = None,
     ``config.run.checkpoint_every`` iterations (periodic checkpoints, ``optimizer`` an
     ``OptimizerState`` to resume from); ``hyper`` (a ``Hyper``) overrides scalar hyperparameters.
     ``init`` (an ``Init`` or ``(params, obs_stats)``) starts from a checkpoint, with its
-    optimiser state when it carries one. JAX's persistent compilation cache does not keep a
-    program with callbacks; ``make_chunked`` builds the same run without them.
+    optimiser state when it carries one. ``layout`` (a ``sharding.Layout``) splits the env
+    batch over devices. JAX's persistent compilation cache does not keep a program with
+    callbacks; ``make_chunked`` builds the same run without them.
     """
-    program = make_program(config, callback, setup, on_params)
+    program = make_program(config, callback, setup, on_params, layout)
 
     def train(key: jax.Array, hyper: Hyper | None = None,
               init: Init | tuple[Any, RunningStats] | None = None) -> tuple[TrainState, dict]:
@@ -198,7 +202,8 @@ class Chunked(NamedTuple):
         return range(0, self.num_iterations, self.length)
 
 
-def make_chunked(config: TrainConfig, length: int, setup: factory.Setup | None = None) -> Chunked:
+def make_chunked(config: TrainConfig, length: int, setup: factory.Setup | None = None,
+                 layout: Layout | None = None) -> Chunked:
     """The run ``make_train(config)`` builds, cut into calls of ``length`` iterations.
 
     Nothing in it calls back to the host: metrics come back from each call, so the host writes
@@ -209,7 +214,7 @@ def make_chunked(config: TrainConfig, length: int, setup: factory.Setup | None =
     """
     if length <= 0:
         raise ValueError(f"iterations per call must be positive, got {length}")
-    program = make_program(config, None, setup)
+    program = make_program(config, None, setup, layout=layout)
     n_iter = program.num_iterations
     length = min(length, n_iter)
 
@@ -235,17 +240,19 @@ def make_chunked(config: TrainConfig, length: int, setup: factory.Setup | None =
 
 def make_program(config: TrainConfig, callback: MetricsCallback | None = None,
                  setup: factory.Setup | None = None, on_params: ParamsCallback | None = None,
-                 ) -> Program:
+                 layout: Layout | None = None) -> Program:
     """The start, iteration and snapshot of a run (``make_train``'s arguments).
 
     With several bodies (``--env A,B,C``) every iteration rolls out ``num_envs`` envs of each
     body and updates the one policy on equal shares of every body's steps: each minibatch
     holds as many steps of each body, the loss is the mean of the bodies' PPO losses, so its
-    gradient is the mean of their gradients (paper appendix A.4).
+    gradient is the mean of their gradients (paper appendix A.4). ``layout`` splits each
+    body's env batch over devices (``sharding.Layout``): the physics runs on each device's
+    own envs, everything else on the whole batch.
     """
     setup = setup or factory.make_setup(config)
     cfg, net = setup.config, setup.network
-    bodies = BodySet.from_setup(setup, pooled=cfg.network.obs_norm == "kind")
+    bodies = BodySet.from_setup(setup, pooled=cfg.network.obs_norm == "kind", layout=layout)
     act_mask = setup.padded.act_mask.astype(jnp.float32)
     step_mask = act_mask[:, None, :] if bodies.multi else act_mask  # against (B, n, A)
     n_envs, n_iter = cfg.run.num_envs, cfg.num_iterations

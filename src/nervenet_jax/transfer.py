@@ -265,14 +265,15 @@ def merge_tables(tables: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return dict(first, seeds=labels, rows=rows)
 
 
-def load_sources(source: str, seeds: str | Sequence[int] | None = None
-                 ) -> tuple[list[checkpoint.Checkpoint], list[int]]:
+def load_sources(source: str, seeds: str | Sequence[int] | None = None,
+                 xml: str | None = None) -> tuple[list[checkpoint.Checkpoint], list[int]]:
     """The checkpoints to transfer and their seed labels: the best one of ``source``
-    (``seeds=None``), or its ``seed<k>/`` checkpoints (``'all'`` or a list of seeds)."""
+    (``seeds=None``), or its ``seed<k>/`` checkpoints (``'all'`` or a list of seeds); ``xml``
+    locates the MJCF file of a run trained with ``--xml``."""
     if seeds is None:
-        ck = checkpoint.load(source)
+        ck = checkpoint.load(source, xml)
         return [ck], [int(ck.meta.get("seed") or 0)]
-    picked = checkpoint.load_seeds(source, None if seeds == "all" else list(seeds))
+    picked = checkpoint.load_seeds(source, None if seeds == "all" else list(seeds), xml)
     return list(picked.values()), list(picked)
 
 
@@ -281,18 +282,20 @@ def run(source: str, targets: Sequence[str], models: str | None = None, episodes
         profile: str = "faithful", max_steps: int = 1000, backend: str = "auto",
         finetune_overrides: dict[str, Any] | None = None,
         scratch: bool = False, seeds: str | Sequence[int] | None = None,
-        log: Callable[[str], None] | None = None, iterations_per_call: int = 0
-        ) -> dict[str, Any]:
+        log: Callable[[str], None] | None = None, iterations_per_call: int = 0,
+        xml: str | None = None) -> dict[str, Any]:
     """Zero-shot rows (and fine-tuning curves) from checkpoint ``source`` to each target.
 
     ``seeds`` (``'all'`` or a list) takes those pre-trained seeds of the run directory
     ``source`` instead of its best checkpoint: zero-shot numbers are then means over them (each
     seed's under ``per_seed``), and they are fine-tuned together, vmapped. ``log`` receives a
     progress line per evaluation and during each fine-tuning run; ``iterations_per_call`` is
-    ``finetune``'s.
+    ``finetune``'s; ``xml`` locates the MJCF file of a source trained with ``--xml``. A target
+    may be an MJCF file: a NerveNet or TreeNet drives it when its node kinds are ones the
+    checkpoint knows.
     """
     say = log or (lambda _: None)
-    ckpts, labels = load_sources(source, seeds)
+    ckpts, labels = load_sources(source, seeds, xml)
     model = ckpts[0].config.network.model
     schemes: list[str | None]
     if model == "mlp":

@@ -88,7 +88,9 @@ def agent_graph(name: str, star: bool = False) -> AgentGraph:
         model = load_file(name)
         return graph_lib.from_mjcf(model, observation_spec(model), star=star, name=name)
     if name in gym_tasks.SPECS:
-        return graph_lib.from_mjcf(gym_tasks.load(name), obs_spec(name), star=star, name=name)
+        return gym_tasks.task_graph(name, graph_lib.from_mjcf(gym_tasks.load(name),
+                                                              obs_spec(name), star=star,
+                                                              name=name))
     models = assets.all_models()
     if name not in models:
         raise ValueError(_unknown(name))
@@ -143,8 +145,10 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
                               **overrides)
         if task:
             raise ValueError(f"{name} has its own task; task options apply to an MJCF file")
-        if fam == "Gym":
-            return gym_tasks.GymTask(frame_skip=frame_skip or gym_tasks.SPECS[name].frame_skip,
+        if fam == "Gym":  # episodes no longer than Gymnasium's registered limit
+            spec = gym_tasks.SPECS[name]
+            common["max_steps"] = min(max_steps, spec.max_steps)
+            return gym_tasks.GymTask(frame_skip=frame_skip or spec.frame_skip,
                                      obs_spec=obs_spec(name), **common, **overrides)
         if fam == "Walker":
             return Walker(frame_skip=frame_skip or 4, obs_spec=obs_spec(name), **common,

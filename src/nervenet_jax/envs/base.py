@@ -128,7 +128,10 @@ class MjxEnv:
         rolled = self.rk4_loop == "rolled" and rk4  # the loop matters under RK4 only
         if rolled and (problem := rolled_rk4_problem(self.mj_model)):
             raise ValueError(f"{self.name}: {problem}; pass rk4_loop='mjx' (mjx.step)")
-        object.__setattr__(self, "mjx_model", mjx.put_model(self.mj_model, impl="jax"))
+        # this process's own device: of several processes (hosts), jax.devices()[0] (MJX's
+        # default) is process 0's, which the others cannot hold constants on
+        object.__setattr__(self, "mjx_model", mjx.put_model(self.mj_model, impl="jax",
+                                                            device=jax.local_devices()[0]))
         object.__setattr__(self, "graph", from_mjcf(self.mj_model, self.obs_spec, name=self.name))
         object.__setattr__(self, "physics_step", rk4_step if rolled else mjx.step)
 

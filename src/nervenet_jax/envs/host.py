@@ -38,6 +38,7 @@ class HostData:
     xpos: jax.Array
     xquat: jax.Array
     site_xpos: jax.Array
+    qfrc_constraint: jax.Array
     _impl: HostImpl
 
 
@@ -108,6 +109,7 @@ class HostEnv:
                         np.stack([d.xquat for d in ds]).astype(np.float32),
                         np.stack([d.site_xpos for d in ds]).astype(np.float32).reshape(
                             self.n, self.model.nsite, 3),
+                        np.stack([d.qfrc_constraint for d in ds]).astype(np.float32),
                         HostImpl(np.stack([d.cfrc_ext for d in ds]).astype(np.float32)))
 
     def _place(self, idx: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
