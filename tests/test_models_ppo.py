@@ -348,3 +348,35 @@ def test_runs_batched_by_map_equal_vmapped_runs():
     assert runs_batching("cpu") == "map" and runs_batching("gpu") == "vmap"
     with pytest.raises(ValueError, match="choose 'vmap' or 'map'"):
         over_runs(run, "pmap")
+
+
+def test_mlp_bind_ties_the_weights_of_one_kind():
+    """Swapping the observation slices of two left hips swaps their actions and nothing else
+    (their weights are one kind's); the network's parameters do not depend on the body's
+    size, so CentipedeFour's drive CentipedeEight."""
+    from nervenet_jax import envs, graph, models
+
+    g4 = envs.agent_graph("CentipedeFour")
+    p4 = graph.pad(g4)
+    net = models.make_network("mlp-bind", p4, TrainConfig().network)
+    params = net.init(jax.random.PRNGKey(0))
+    params = jax.tree_util.tree_map(  # larger output weights, so actions differ visibly
+        lambda x: x * 50.0 if x.ndim == 3 and x.shape[-1] == p4.max_slots else x, params)
+    rng = np.random.default_rng(0)
+    obs = jnp.asarray(rng.normal(size=g4.observation_size), jnp.float32)
+    hips = [i for i, n in enumerate(g4.node_names) if n.startswith("lefthip")]
+    a, b = (np.asarray(g4.node_obs[i]) for i in hips[:2])
+    swapped = obs.at[a].set(obs[b]).at[b].set(obs[a])
+    mean, _, value = net.apply(params, obs)
+    mean2, _, value2 = net.apply(params, swapped)
+    act = [int(np.flatnonzero(np.asarray(g4.actuated_nodes) == i)[0]) for i in hips[:2]]
+    assert abs(float(mean[act[0]] - mean[act[1]])) > 1e-4
+    np.testing.assert_allclose(mean2[act[0]], mean[act[1]], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(mean2[act[1]], mean[act[0]], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(value2, value, rtol=1e-5, atol=1e-6)
+    g8 = envs.agent_graph("CentipedeEight")
+    net8 = models.make_network("mlp-bind", graph.pad(g8, kinds=p4.kinds), TrainConfig().network)
+    shapes = jax.tree_util.tree_map(jnp.shape, params)
+    assert jax.tree_util.tree_map(jnp.shape, net8.init(jax.random.PRNGKey(1))) == shapes
+    mean8, _, _ = net8.apply(params, jnp.zeros(g8.observation_size))
+    assert mean8.shape == (g8.action_size,) and bool(jnp.all(jnp.isfinite(mean8)))

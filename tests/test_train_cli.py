@@ -454,6 +454,26 @@ def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):
                  "--max-steps", "5", "--transfer", "mlpp", "--json"]) == 0
 
 
+def test_cli_mlp_bind_trains_and_runs_zero_shot_on_a_longer_snake(tmp_path, capsys):
+    """--model mlp-bind trains (a tiny run), and its checkpoint drives SnakeFive as it is:
+    no transfer scheme, its weights being the node kinds'."""
+    out = tmp_path / "bind"
+    assert main(["train", "--env", "SnakeThree", "--model", "mlp-bind", "--total-steps", "128",
+                 "--num-envs", "8", "--unroll-length", "8", "--num-minibatches", "2",
+                 "--update-epochs", "1", "--reset-pool", "4", "--max-episode-steps", "20",
+                 "--profile", "fast", "--out", str(out), "--no-progress",
+                 "--compile-cache", "none"]) == 0
+    ck = checkpoint.load(out)
+    assert ck.config.network.model == "mlp-bind"
+    capsys.readouterr()
+    assert main(["evaluate", str(out), "--env", "SnakeFive", "--episodes", "2",
+                 "--max-steps", "5", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["env"] == "SnakeFive" and np.isfinite(result["reward_mean"])
+    assert main(["train", "--env", "SnakeThree,SnakeFour", "--model", "mlp-bind"]) == 2
+    assert "drives one body" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("argv,message", [
     (["train", "--total-steps", "0"], "--total-steps must be positive"),
     (["train", "--num-envs", "0"], "--num-envs must be positive"),

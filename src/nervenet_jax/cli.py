@@ -190,49 +190,6 @@ def _progress(total: int, disabled: bool):
     return tqdm(total=total, unit="it", dynamic_ncols=True)
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from nervenet_jax import checkpoint, evaluate
-
-    if args.checkpoint == "random":
-        if not args.env:
-            raise UsageError("evaluating the random policy needs --env NAME")
-        policy = evaluate.random_policy(args.env, args.profile or "faithful", args.max_steps)
-    else:
-        ckpt = checkpoint.load(args.checkpoint, xml=args.xml)
-        if ckpt.config.env.multi and not args.env:  # every body of a several-body checkpoint
-            results = {name: evaluate.evaluate(
-                evaluate.policy_for(ckpt, name, args.transfer, args.profile or "faithful",
-                                    args.max_steps),
-                args.episodes, args.deterministic, args.seed, backend=args.backend)
-                for name in ckpt.config.env.names}
-            if args.json:
-                print(json.dumps({"bodies": results, "reward_mean": float(
-                    sum(r["reward_mean"] for r in results.values()) / len(results))}))
-            else:
-                for result in results.values():
-                    _print_result(result, args.deterministic)
-            return 0
-        policy = evaluate.policy_for(ckpt, args.env, args.transfer, args.profile or "faithful",
-                                     args.max_steps)
-    result = evaluate.evaluate(policy, args.episodes, args.deterministic, args.seed,
-                               backend=args.backend)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        _print_result(result, args.deterministic)
-    return 0
-
-
-def _print_result(result: dict, deterministic: bool) -> None:
-    print(f"{result['model']} on {result['env']} ({result['profile']} physics on "
-          f"{result['backend']}, "
-          f"{result['episodes']} episodes{', deterministic' if deterministic else ''})")
-    print(f"  reward   mean {result['reward_mean']:.1f}  std {result['reward_std']:.1f}  "
-          f"max {result['reward_max']:.1f}")
-    print(f"  distance mean {result['distance_mean']:.2f}  std {result['distance_std']:.2f}"
-          f"   length mean {result['length_mean']:.1f} steps")
-
-
 def cmd_plot(args: argparse.Namespace) -> int:
     from nervenet_jax.plotting import plot_finetune, plot_runs
 
@@ -246,72 +203,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
     out = plot_finetune(tables, args.out, runs) if tables else plot_runs(runs, args.out,
                                                                           args.metric)
     print(f"wrote {out}")
-    return 0
-
-
-def cmd_graph(args: argparse.Namespace) -> int:
-    from nervenet_jax import graph as graph_lib
-
-    known = envs.names()
-    if args.source in known or (envs.is_mjcf_path(args.source) and Path(args.source).is_file()):
-        # the graph a run sees: a body's own observation layout, an --xml file's generic one
-        g = envs.agent_graph(args.source, star=args.star)
-    elif Path(args.source).exists() or args.source.lstrip().startswith("<"):
-        g = graph_lib.from_mjcf(args.source, graph_lib.ObsSpec(), star=args.star)
-    else:
-        raise UsageError(f"{args.source!r} is neither a known environment nor an MJCF file; "
-                         f"known environments: {', '.join(known)}")
-    if args.json:
-        print(json.dumps(g.to_dict()))
-    else:
-        print(f"{g.name}: {g.num_nodes} nodes, {g.num_edges // 2} undirected edges, "
-              f"observation {g.observation_size}, actions {g.action_size}")
-        print(f"kinds: {', '.join(g.kinds)}")
-        for i, (n, t, k, o) in enumerate(zip(g.node_names, g.node_types, g.node_kinds,
-                                             g.node_obs)):
-            acts = [a for a, node in enumerate(g.actuated_nodes) if node == i]
-            print(f"  {i:3d} {n:<22} {t:<5} kind={k:<12} obs={len(o):<3} actuators={acts}")
-        print("edges: " + " ".join(f"{g.node_names[s]}-{g.node_names[r]}"
-                                   for s, r in g.edges if s < r))
-    if args.plot:
-        from nervenet_jax.plotting import plot_graph
-
-        print(f"wrote {plot_graph(g, args.plot)}", file=sys.stderr if args.json else sys.stdout)
-    return 0
-
-
-def _model_of(name: str):
-    import mujoco
-
-    from nervenet_jax import assets
-
-    return mujoco.MjModel.from_xml_string(assets.all_models()[name])
-
-
-def cmd_envs(args: argparse.Namespace) -> int:
-    from nervenet_jax.envs import gym as gym_tasks
-
-    rows = []
-    for name in envs.names():
-        m = gym_tasks.load(name) if envs.family(name) == "Gym" else _model_of(name)
-        spec = envs.obs_spec(name)
-        rows.append({"name": name, "family": envs.family(name), "observation_size":
-                     spec.size(m), "action_size": int(m.nu), "bodies": int(m.nbody)})
-    if args.json:
-        print(json.dumps(rows))
-    else:
-        print(f"{'environment':<22}{'obs':>6}{'act':>6}{'bodies':>8}")
-        for r in rows:
-            print(f"{r['name']:<22}{r['observation_size']:>6}{r['action_size']:>6}"
-                  f"{r['bodies']:>8}")
-    return 0
-
-
-def cmd_assets(args: argparse.Namespace) -> int:
-    from nervenet_jax.assets import write_assets
-
-    paths = write_assets(args.out)
-    print(f"wrote {len(paths)} models to {args.out}")
     return 0
 
 
@@ -389,28 +280,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_flags(t)
     t.set_defaults(fn=cmd_train)
 
-    e = sub.add_parser("evaluate", help="evaluate a checkpoint (or 'random') on an env")
-    e.add_argument("checkpoint", help="run directory, checkpoint directory or file, or 'random'")
-    e.add_argument("--env", help="environment (default: the one it was trained on)")
-    e.add_argument("--xml", metavar="PATH", help="the MJCF file of a checkpoint trained with "
-                   "--xml, where it now lies (it must be the same file)")
-    e.add_argument("--episodes", type=number, default=100)
-    e.add_argument("--deterministic", action="store_true", help="act with the policy mean")
-    e.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")
-    e.add_argument("--profile", choices=["faithful", "fast"], help="physics (default: faithful, as "
-                   "the paper measured; pass fast for the training profile)")
-    e.add_argument("--max-steps", type=number, default=1000, help="episode time limit")
-    e.add_argument("--seed", type=int, default=0)
-    add_backend_flag(e)
-    e.add_argument("--json", action="store_true", help="print one JSON object")
-    e.set_defaults(fn=cmd_evaluate)
+    from nervenet_jax import describe, evaluate, render, robustness
 
-    from nervenet_jax.render import add_command as add_render
-
-    add_render(sub)
-    from nervenet_jax.robustness import add_command
-
-    add_command(sub)
+    evaluate.add_command(sub)
+    render.add_command(sub)
+    robustness.add_command(sub)
 
     tr = sub.add_parser("transfer", help="zero-shot (and fine-tuned) transfer of a checkpoint")
     tr.add_argument("--from", dest="source", required=True, help="checkpoint or run directory")
@@ -445,20 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--metric", default="episode_return")
     pl.set_defaults(fn=cmd_plot)
 
-    g = sub.add_parser("graph", help="the agent graph of an environment or an MJCF file")
-    g.add_argument("source", metavar="NAME_OR_XML")
-    g.add_argument("--json", action="store_true")
-    g.add_argument("--plot", metavar="OUT.png")
-    g.add_argument("--star", action="store_true", help="the TreeNet star graph")
-    g.set_defaults(fn=cmd_graph)
-
-    en = sub.add_parser("envs", help="list the environments")
-    en.add_argument("--json", action="store_true")
-    en.set_defaults(fn=cmd_envs)
-
-    a = sub.add_parser("assets", help="write the generated MJCF models")
-    a.add_argument("--out", default="assets/mjcf")
-    a.set_defaults(fn=cmd_assets)
+    describe.add_commands(sub)
 
     b = sub.add_parser("bench", help="benchmark env stepping and training; writes records")
     from nervenet_jax.bench import add_bench_flags

@@ -20,7 +20,7 @@ from nervenet_jax import envs, models
 
 LR_SCHEDULES = ("constant", "linear", "adaptive")
 OBS_NORMS = ("entry", "kind")
-TRAINABLE_MODELS = ("nervenet", "treenet", "mlp", "mlp-sharing", "mlp-aggregation")
+TRAINABLE_MODELS = ("nervenet", "treenet", "mlp", "mlp-bind", "mlp-sharing", "mlp-aggregation")
 CONFIG_VERSION = 2
 
 
@@ -365,8 +365,9 @@ class TrainConfig:
             raise ValueError(f"--value-warmup must be below the run's {self.num_iterations} "
                              f"iterations, got {self.ppo.value_warmup}: raise --total-steps "
                              "or lower it")
-        if self.env.multi and self.network.model == "mlp":
-            raise ValueError(f"--model mlp drives one body; for the {len(self.env.names)} "
+        if self.env.multi and self.network.model in ("mlp", "mlp-bind"):
+            raise ValueError(f"--model {self.network.model} drives one body; for the "
+                             f"{len(self.env.names)} "
                              "bodies of --env use nervenet, treenet, mlp-sharing or "
                              "mlp-aggregation")
         if self.ppo.direction_decay and self.network.edge_direction != "tied":

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import json
 from typing import Any, NamedTuple
 
 import jax
@@ -12,6 +14,7 @@ from nervenet_jax import envs, factory, models
 from nervenet_jax import graph as graph_lib
 from nervenet_jax.checkpoint import Checkpoint
 from nervenet_jax.envs import host
+from nervenet_jax.flags import add_backend_flag, number
 from nervenet_jax.models import Network
 from nervenet_jax.ppo import RunningStats, normalize
 
@@ -277,3 +280,67 @@ def evaluate(policy: Policy, episodes: int = 100, deterministic: bool = False, s
     out.update(env=policy.env.name, model=policy.model, profile=policy.env.profile,
                deterministic=deterministic, backend=backend)
     return out
+
+
+# -- the evaluate command ---------------------------------------------------------------------
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from nervenet_jax import checkpoint
+
+    if args.checkpoint == "random":
+        if not args.env:
+            raise ValueError("evaluating the random policy needs --env NAME")
+        policy = random_policy(args.env, args.profile or "faithful", args.max_steps)
+    else:
+        ckpt = checkpoint.load(args.checkpoint, xml=args.xml)
+        if ckpt.config.env.multi and not args.env:  # every body of a several-body checkpoint
+            results = {name: evaluate(
+                policy_for(ckpt, name, args.transfer, args.profile or "faithful",
+                                    args.max_steps),
+                args.episodes, args.deterministic, args.seed, backend=args.backend)
+                for name in ckpt.config.env.names}
+            if args.json:
+                print(json.dumps({"bodies": results, "reward_mean": float(
+                    sum(r["reward_mean"] for r in results.values()) / len(results))}))
+            else:
+                for result in results.values():
+                    _print_result(result, args.deterministic)
+            return 0
+        policy = policy_for(ckpt, args.env, args.transfer, args.profile or "faithful",
+                                     args.max_steps)
+    result = evaluate(policy, args.episodes, args.deterministic, args.seed,
+                               backend=args.backend)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _print_result(result, args.deterministic)
+    return 0
+
+
+def _print_result(result: dict, deterministic: bool) -> None:
+    print(f"{result['model']} on {result['env']} ({result['profile']} physics on "
+          f"{result['backend']}, "
+          f"{result['episodes']} episodes{', deterministic' if deterministic else ''})")
+    print(f"  reward   mean {result['reward_mean']:.1f}  std {result['reward_std']:.1f}  "
+          f"max {result['reward_max']:.1f}")
+    print(f"  distance mean {result['distance_mean']:.2f}  std {result['distance_std']:.2f}"
+          f"   length mean {result['length_mean']:.1f} steps")
+
+
+def add_command(sub: argparse._SubParsersAction) -> None:
+    """``nervenet-jax evaluate`` on the sub-command parser."""
+    e = sub.add_parser("evaluate", help="evaluate a checkpoint (or 'random') on an env")
+    e.add_argument("checkpoint", help="run directory, checkpoint directory or file, or 'random'")
+    e.add_argument("--env", help="environment (default: the one it was trained on)")
+    e.add_argument("--xml", metavar="PATH", help="the MJCF file of a checkpoint trained with "
+                   "--xml, where it now lies (it must be the same file)")
+    e.add_argument("--episodes", type=number, default=100)
+    e.add_argument("--deterministic", action="store_true", help="act with the policy mean")
+    e.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")
+    e.add_argument("--profile", choices=["faithful", "fast"], help="physics (default: faithful, as "
+                   "the paper measured; pass fast for the training profile)")
+    e.add_argument("--max-steps", type=number, default=1000, help="episode time limit")
+    e.add_argument("--seed", type=int, default=0)
+    add_backend_flag(e)
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.set_defaults(fn=cmd_evaluate)

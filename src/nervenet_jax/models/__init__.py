@@ -19,13 +19,21 @@ from nervenet_jax.models.kernels import (
     WEIGHT_GRADS,
 )
 from nervenet_jax.models.layers import Network, Params
-from nervenet_jax.models.mlp import body_params, make_mlp, make_multitask_mlp, make_random
+from nervenet_jax.models.mlp import (
+    body_params,
+    make_bind,
+    make_mlp,
+    make_multitask_mlp,
+    make_random,
+)
 from nervenet_jax.models.multi import multi_graph_network
 from nervenet_jax.models.nervenet import directed, gnn_states, graph_network, nervenet_parts
 from nervenet_jax.models.transfer import TRANSFER_MODES, pad_params, transfer_params
 from nervenet_jax.models.treenet import treenet_parts
 
-MODELS = ("nervenet", "treenet", "mlp", "mlp-sharing", "mlp-aggregation", "random")
+MODELS = ("nervenet", "treenet", "mlp", "mlp-bind", "mlp-sharing", "mlp-aggregation", "random")
+# Models whose weights do not depend on the body's size: they run zero-shot on other sizes
+SIZE_FREE = ("nervenet", "treenet", "mlp-bind")
 # Models whose weights are shared across bodies (per node type, edge type and kind)
 GRAPH_MODELS = ("nervenet", "treenet")
 # Models with layers of their own per body (the paper's multi-task MLP baselines)
@@ -39,7 +47,7 @@ EDGE_DIRECTIONS = ("undirected", "directed", "tied")
 __all__ = ["AGGREGATIONS", "EDGE_DIRECTIONS", "GRAPH_MODELS", "LAYOUTS", "MATMUL_PRECISIONS",
            "MESSAGE_PASSING", "MODELS", "MULTITASK_MLPS", "OUTPUT_MODES", "PROP_LOOPS",
            "TRANSFER_MODES", "TYPED_MATMULS", "UPDATES", "VALUE_MODES", "WEIGHT_GRADS", "Network",
-           "Params", "body_params", "make_network", "pad_params", "transfer_params"]
+           "Params", "SIZE_FREE", "body_params", "make_network", "pad_params", "transfer_params"]
 
 
 def make_network(model: str, graph: PaddedGraph, net, perf=None) -> Network:
@@ -56,7 +64,7 @@ def make_network(model: str, graph: PaddedGraph, net, perf=None) -> Network:
         raise ValueError(f"unknown model {model!r}; choose one of {list(MODELS)}")
     if graph.node_mask.ndim not in (1, 2):
         raise ValueError("make_network takes a PaddedGraph of one body or of several")
-    if graph.bodies and model in ("mlp", "random"):
+    if graph.bodies and model in ("mlp", "mlp-bind", "random"):
         raise ValueError(f"the {model} model drives one body; for several bodies use one of "
                          f"{list(GRAPH_MODELS + MULTITASK_MLPS)}")
     matmul = kernels.matmul_for("dot" if perf is None else perf.weight_grad)
@@ -65,6 +73,8 @@ def make_network(model: str, graph: PaddedGraph, net, perf=None) -> Network:
         return make_random(graph)
     if model == "mlp":
         network = make_mlp(graph, tuple(net.mlp_hidden), matmul)
+    elif model == "mlp-bind":
+        network = make_bind(graph, tuple(net.mlp_hidden), matmul)
     elif model in MULTITASK_MLPS:
         network = make_multitask_mlp(graph, tuple(net.mlp_hidden), matmul,
                                      aggregate=model == "mlp-aggregation")

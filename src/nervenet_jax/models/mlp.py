@@ -120,3 +120,48 @@ def body_params(params: Params, body: int) -> Params:
 
     return {"policy": tower(params["policy"]), "log_std": cut(params["log_std"]),
             "value": tower(params["value"])}
+
+
+def make_bind(g: PaddedGraph, hidden: tuple[int, ...] = (64, 64),
+              matmul: Matmul = jnp.matmul) -> Network:
+    """MLP-Bind (paper appendix D): an MLP whose weights for joints of one kind are tied.
+
+    Each actuated node's actions come from one MLP of its own observation slice and of the
+    body's summary (the mean observation slice of every node kind, zero for a kind the body
+    lacks); the MLP's weights are those of the node's kind, so every LeftHip maps
+    observation to action through the same weights. The value is an MLP of the summary. No
+    weight depends on how many nodes the body has, so the policy runs on a body of any size
+    whose kinds it knows (as NerveNet's does), with no messages between the nodes.
+    """
+    k_obs, n_kinds, slots = g.obs_index.shape[-1], len(g.kinds), g.max_slots
+    summary_size = n_kinds * k_obs
+    act_mask = g.act_mask.astype(jnp.float32)
+    member = jax.nn.one_hot(g.node_kind, n_kinds) * g.node_mask[:, None]  # (N, kinds)
+    counts = jnp.maximum(member.sum(0), 1.0)
+
+    def features(obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        x = obs[..., g.obs_index] * g.obs_mask  # (..., N, K): each node's slice
+        per_kind = jnp.einsum("...nk,nc->...ck", x, member) / counts[:, None]
+        return x, per_kind.reshape(per_kind.shape[:-2] + (summary_size,))
+
+    def init(key: jax.Array) -> Params:
+        k_pi, k_v = jax.random.split(key)
+        return {"policy": mlp_init(k_pi, [k_obs + summary_size, *hidden, slots], 0.01, n_kinds),
+                "log_std": jnp.zeros(n_kinds),
+                "value": mlp_init(k_v, [summary_size, *hidden, 1])}
+
+    def apply(p: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        x, summary = features(obs)
+        own = x[..., g.act_node, :]  # (..., A, K): one row per action
+        z = jnp.concatenate([own, jnp.broadcast_to(summary[..., None, :], own.shape[:-1]
+                                                   + (summary_size,))], -1)
+        for i, layer in enumerate(p["policy"]):
+            z = jnp.einsum("...ai,aio->...ao", z, layer["w"][g.act_kind]) + \
+                layer["b"][g.act_kind]
+            z = jnp.tanh(z) if i < len(p["policy"]) - 1 else z
+        slot = jax.nn.one_hot(g.act_slot, slots, dtype=z.dtype)
+        mean = jnp.sum(z * slot, axis=-1) * act_mask
+        log_std = jnp.broadcast_to(p["log_std"][g.act_kind] * act_mask, mean.shape)
+        return mean, log_std, mlp(p["value"], summary, matmul)[..., 0]
+
+    return Network(init, apply, "mlp-bind")

@@ -122,6 +122,12 @@ def transfer_params(model: str, params: Params, template: Params, src: AgentGrap
         return out
     if model == "random":
         return template
+    if model == "mlp-bind":  # every weight is a kind's: the same on any body of those kinds
+        shapes = jax.tree_util.tree_map(jnp.shape, params)
+        if shapes != jax.tree_util.tree_map(jnp.shape, template):
+            raise ValueError(f"MLP-Bind from {src.name} cannot drive {dst.name}: their node "
+                             "observation slices differ in size")
+        return params
     out["gnn"] = jax.tree_util.tree_map(_fit_leaf, params["gnn"], template["gnn"])
     if model == "treenet":
         out["output"] = [*params["output"][:-1],
