@@ -1,7 +1,8 @@
-"""One run over several devices (``--devices``): the same key trains the same run on one CPU
-device and on two (``XLA_FLAGS=--xla_force_host_platform_device_count=2``, in a subprocess,
-since the device count is fixed when JAX starts), the env batch lies split over the devices,
-and two processes joined by ``jax.distributed`` train one run."""
+"""One run over several devices (``--devices``): the same key trains the same runs on one CPU
+device and on four (``XLA_FLAGS=--xla_force_host_platform_device_count=4``, in a subprocess,
+since the device count is fixed when JAX starts: two vmapped seeds, one per pair of devices,
+each seed's envs split over its pair), and two processes joined by ``jax.distributed`` train
+one run, its envs split over both."""
 
 from __future__ import annotations
 
@@ -17,8 +18,7 @@ import pytest
 from nervenet_jax import sharding
 from nervenet_jax.cli import main
 
-# Runs on 1 and 2 forced CPU devices: seed 0 alone (runs one after another, lax.map: the envs
-# are split), and seeds 0 and 1 vmapped (the runs are split, one per device).
+# Seeds 0 and 1 vmapped, on 1 and on 4 forced CPU devices (a 2 x 2 mesh: runs and envs split).
 SCRIPT = textwrap.dedent("""
     import json, sys
     import jax, jax.numpy as jnp, numpy as np
@@ -47,8 +47,8 @@ SCRIPT = textwrap.dedent("""
         return {"params": [p.tolist() for p in params], "rows": rows,
                 "obs_spec": spec, "obs_devices": len(where.device_set)}
 
-    out = {"count": jax.device_count(), "one": go(1, [0], "map"), "two": go(2, [0], "map"),
-           "runs": go(2, [0, 1], "vmap")}
+    out = {"count": jax.device_count(), "one": go(1, [0, 1], "vmap"),
+           "grid": go(4, [0, 1], "vmap")}
     out["odd_exit"] = main(["train", "--env", "SnakeThree", "--num-envs", "7", "--devices", "2",
                             "--total-steps", "100", "--out", sys.argv[2], "--no-progress"])
     open(sys.argv[1], "w").write(json.dumps(out))
@@ -67,47 +67,33 @@ def forced(tmp_path_factory):
     d = tmp_path_factory.mktemp("sharding")
     out = d / "out.json"
     proc = subprocess.run([sys.executable, "-c", SCRIPT, str(out), str(d / "odd")],
-                          env=_env(2), capture_output=True, text=True, timeout=1200)
+                          env=_env(4), capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(out.read_text()), proc.stderr
 
 
-def test_two_devices_train_the_one_device_run(forced):
-    """Envs split over two devices: the same parameters and metrics as on one device."""
+def test_four_devices_train_the_one_device_runs(forced):
+    """Runs and envs split over a 2 x 2 mesh: the same parameters and metrics as on one
+    device, and the two seeds differ."""
     import numpy as np
 
     res, _ = forced
-    assert res["count"] == 2
-    one, two = res["one"], res["two"]
-    np.testing.assert_allclose(two["params"], one["params"], atol=2e-5)
-    np.testing.assert_allclose(np.array(two["rows"], float), np.array(one["rows"], float),
+    assert res["count"] == 4
+    one, grid = res["one"], res["grid"]
+    np.testing.assert_allclose(grid["params"], one["params"], atol=2e-5)
+    np.testing.assert_allclose(np.array(sorted(grid["rows"]), float),
+                               np.array(sorted(one["rows"]), float),
                                rtol=1e-4, atol=1e-5, equal_nan=True)
-    assert len(one["rows"]) == 2 and np.isfinite(one["rows"][-1][2])
+    assert not np.allclose(one["params"][0], one["params"][1])
+    assert len(one["rows"]) == 4 and all(np.isfinite(r[2]) for r in one["rows"] if r[1] == 2)
 
 
-def test_env_batch_lies_split(forced):
-    """The rollout state's env axis is split over the mesh's envs axis (runs axis leading)."""
+def test_the_batch_lies_split(forced):
+    """The rollout state: seeds on the mesh's runs axis, each seed's envs on its envs axis."""
     res, _ = forced
     assert res["one"]["obs_devices"] == 1
-    assert res["two"]["obs_devices"] == 2
-    assert res["two"]["obs_spec"][:2] == [None, sharding.ENVS]
-    # two vmapped seeds on two devices: one run per device
-    assert res["runs"]["obs_devices"] == 2
-    assert res["runs"]["obs_spec"][0] == sharding.RUNS
-
-
-def test_runs_split_over_devices_match(forced):
-    """Seed 0 of two seeds split over two devices trains as seed 0 alone on one device; the
-    two seeds differ."""
-    import numpy as np
-
-    res, _ = forced
-    runs = res["runs"]
-    np.testing.assert_allclose(runs["params"][0], res["one"]["params"][0], atol=2e-5)
-    assert not np.allclose(runs["params"][0], runs["params"][1])
-    seed0 = [r for r in runs["rows"] if r[0] == 0]
-    np.testing.assert_allclose(np.array(seed0, float), np.array(res["one"]["rows"], float),
-                               rtol=1e-4, atol=1e-5, equal_nan=True)
+    assert res["grid"]["obs_devices"] == 4
+    assert res["grid"]["obs_spec"][:2] == [sharding.RUNS, sharding.ENVS]
 
 
 def test_batch_not_dividing_is_one_line(forced):
@@ -159,7 +145,7 @@ def test_two_processes_train_one_run(tmp_path, forced):
         assert p.returncode == 0, err[-3000:]
     two = [json.loads(x) for x in
            (tmp_path / "two" / "seed0" / "metrics.jsonl").read_text().splitlines()]
-    one = forced[0]["one"]["rows"]  # [run, iteration, episode_return, kl]
+    one = [r for r in forced[0]["one"]["rows"] if r[0] == 0]  # [run, iteration, return, kl]
     assert [r["iteration"] for r in two] == [r[1] for r in one] == [1, 2]
     assert abs(two[-1]["episode_return"] - one[-1][2]) < 1e-3
     assert abs(two[-1]["kl"] - one[-1][3]) < 1e-4 + 1e-3 * abs(one[-1][3])

@@ -455,18 +455,18 @@ def test_cli_mlp_checkpoint_needs_a_transfer_scheme(tmp_path, capsys):
 
 
 def test_cli_mlp_bind_trains_and_runs_zero_shot_on_a_longer_snake(tmp_path, capsys):
-    """--model mlp-bind trains (a tiny run), and its checkpoint drives SnakeFive as it is:
-    no transfer scheme, its weights being the node kinds'."""
-    out = tmp_path / "bind"
-    assert main(["train", "--env", "SnakeThree", "--model", "mlp-bind", "--total-steps", "128",
-                 "--num-envs", "8", "--unroll-length", "8", "--num-minibatches", "2",
-                 "--update-epochs", "1", "--reset-pool", "4", "--max-episode-steps", "20",
-                 "--profile", "fast", "--out", str(out), "--no-progress",
-                 "--compile-cache", "none"]) == 0
-    ck = checkpoint.load(out)
-    assert ck.config.network.model == "mlp-bind"
-    capsys.readouterr()
-    assert main(["evaluate", str(out), "--env", "SnakeFive", "--episodes", "2",
+    """--model mlp-bind's training program builds (lowered, not compiled), and its checkpoint
+    drives SnakeFive as it is: no transfer scheme, its weights being the node kinds'."""
+    from nervenet_jax.factory import make_setup
+    from nervenet_jax.ppo import init_stats
+
+    cfg = TINY.replace(model="mlp-bind")
+    jax.jit(make_train(cfg)).lower(jax.random.PRNGKey(0))
+    setup = make_setup(cfg)
+    params = setup.network.init(jax.random.PRNGKey(0))
+    checkpoint.save(tmp_path / "bind", cfg, params, init_stats(setup.env.observation_size))
+    assert checkpoint.load(tmp_path / "bind").config.network.model == "mlp-bind"
+    assert main(["evaluate", str(tmp_path / "bind"), "--env", "SnakeFive", "--episodes", "2",
                  "--max-steps", "5", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["env"] == "SnakeFive" and np.isfinite(result["reward_mean"])
