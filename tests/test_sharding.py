@@ -27,7 +27,7 @@ SCRIPT = textwrap.dedent("""
     from nervenet_jax.driver import compile_runs
     from nervenet_jax.train import Hyper
 
-    cfg = TrainConfig.from_flat(env="SnakeThree", model="nervenet", total_steps=2 * 8 * 16,
+    cfg = TrainConfig.from_flat(env="InvertedPendulum", model="nervenet", total_steps=2 * 8 * 16,
                                 num_envs=8, unroll_length=16, num_minibatches=2,
                                 update_epochs=2, prop_steps=1, profile="fast",
                                 max_episode_steps=20, reset_pool=4)
@@ -56,9 +56,11 @@ SCRIPT = textwrap.dedent("""
 
 
 def _env(devices: int) -> dict[str, str]:
+    """A CPU subprocess of ``devices`` devices that compiles cheaply (as ``quick_jit``)."""
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count="
-                        f"{devices}").strip()
+                        f"{devices} --xla_backend_optimization_level=0 "
+                        "--xla_llvm_disable_expensive_passes=true").strip()
     return env
 
 
@@ -129,7 +131,7 @@ def test_two_processes_train_one_run(tmp_path, forced):
     """Two processes of one CPU device each, joined by ``--coordinator``, train one run split
     over both; process 0 writes it, and it equals the run of one process on one device (the
     same settings as ``SCRIPT``'s)."""
-    flags = ["--env", "SnakeThree", "--total-steps", "256", "--num-envs", "8",
+    flags = ["--env", "InvertedPendulum", "--total-steps", "256", "--num-envs", "8",
              "--unroll-length", "16", "--num-minibatches", "2", "--update-epochs", "2",
              "--prop-steps", "1", "--profile", "fast", "--max-episode-steps", "20",
              "--reset-pool", "4", "--no-progress", "--compile-cache", "none"]
