@@ -5,6 +5,7 @@ back the loop that trains them; ``run_training`` adds what ``nervenet-jax train`
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -20,7 +21,7 @@ import numpy as np
 from nervenet_jax import checkpoint, factory
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.ppo import OptimizerState
-from nervenet_jax.sharding import Layout, to_host
+from nervenet_jax.sharding import Layout, barrier, to_host
 from nervenet_jax.train import (
     Hyper,
     Init,
@@ -71,7 +72,11 @@ def compile_runs(config: TrainConfig, args: tuple, callback: MetricsCallback | N
 
         def go() -> TrainState:
             return program(*args)[0]
-    return Compiled(go, time.perf_counter() - t0)
+    seconds = time.perf_counter() - t0
+    # several processes start training together (one barrier per config and batch of runs)
+    tag = hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+    barrier(f"nervenet-jax-compiled-{tag}-{len(args[0])}")
+    return Compiled(go, seconds)
 
 
 def layout_for(config: TrainConfig, runs: int, batching: str) -> Layout:

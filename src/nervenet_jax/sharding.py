@@ -160,6 +160,21 @@ def to_host(tree: Any) -> Any:
     return multihost_utils.process_allgather(tree, tiled=True)
 
 
+def barrier(name: str, timeout_s: int = 3600) -> None:
+    """Wait until every process of the run gets here (a no-op for one process). The processes
+    compile in their own time; the first collective after a compile must not wait long for
+    the slowest of them (gloo gives up after 30 s), so the run meets here first, through
+    the coordination service, which waits ``timeout_s``."""
+    if jax.process_count() == 1:
+        return
+    from jax._src import distributed
+
+    client = distributed.global_state.client
+    if client is None:
+        return
+    client.wait_at_barrier(name, timeout_in_ms=timeout_s * 1000)
+
+
 def add_distributed_flags(p: Any) -> None:
     """``--coordinator``, ``--num-processes`` and ``--process-id`` (``initialize``) on parser
     or argument group ``p``."""
