@@ -87,12 +87,13 @@ def legs(names: list[str]) -> list[tuple[int, int, str]]:
     return sorted(found)
 
 
-def pca(x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The first ``k`` principal coordinates of rows ``x`` and their explained variance ratios."""
-    centred = x - x.mean(0)
-    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+def pca(x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The mean of rows ``x``, its first ``k`` principal axes ``(k, H)`` and their explained
+    variance ratios."""
+    centre = x.mean(0)
+    _, s, vt = np.linalg.svd(x - centre, full_matrices=False)
     var = s ** 2 / max(np.sum(s ** 2), 1e-12)
-    return centred @ vt[:k].T, var[:k]
+    return centre, vt[:k], var[:k]
 
 
 def period(signal: np.ndarray, skip: int) -> float:
@@ -124,10 +125,8 @@ def analyse(states: np.ndarray, names: list[str], skip: int) -> dict:
     for side in ("left", "right"):
         cols = [j for j, (_, _, sd) in enumerate(leg_nodes) if sd == side]
         part = states[:, [leg_nodes[j][1] for j in cols], :]  # (T, L_side, H)
-        xy, var[side] = pca(part[skip:].reshape(-1, h), 2)
-        centre = part[skip:].reshape(-1, h).mean(0)
-        _, _, vt = np.linalg.svd(part[skip:].reshape(-1, h) - centre, full_matrices=False)
-        coords[:, cols] = (part - centre) @ vt[:2].T
+        centre, axes, var[side] = pca(part[skip:].reshape(-1, h), 2)
+        coords[:, cols] = (part - centre) @ axes.T
         means = coords[skip:, cols].mean(0)  # (L_side, 2)
         between[side] = float(np.sum(means.var(0)) / max(
             np.sum(coords[skip:, cols].reshape(-1, 2).var(0)), 1e-12))

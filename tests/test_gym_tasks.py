@@ -68,32 +68,14 @@ def test_the_tasks_are_registered_with_their_sizes():
     assert set(TASKS) <= set(envs.names()) and envs.family("Ant") == "Gym"
 
 
-def test_the_mjx_env_of_a_task_steps_as_c_mujoco(quick_jit):
-    env = envs.make("Hopper", profile="fast")
-    state = quick_jit(env.reset)(jax.random.PRNGKey(1))
-    action = jnp.full((env.action_size,), 0.3)
-    nxt = quick_jit(env.step)(state, action)
-    host = envs.host.HostEnv(env, 1, threads=1)
-    try:
-        host.reset(jax.random.PRNGKey(0)[None])
-        host._place(np.arange(1), np.asarray(state.data.qpos)[None],
-                    np.asarray(state.data.qvel)[None])
-        host.x = np.asarray(host._start(host._gather())[1])
-        res = host.step(np.asarray(action)[None])
-    finally:
-        host.close()
-    np.testing.assert_allclose(res.obs[0], nxt.obs, rtol=1e-3, atol=1e-3)
-    assert abs(float(res.reward[0]) - float(nxt.reward)) < 1e-3
-
-
-@pytest.mark.parametrize("name", ["Reacher", "InvertedDoublePendulum"])
-def test_the_mjx_env_of_a_non_slice_task_steps_as_c_mujoco(name, quick_jit):
-    """The tasks whose observation is not per-joint slices, on MJX: the same observation and
-    reward as C MuJoCo after a step from the same state; Reacher's goal lies in its disc and
-    its episodes end at Gymnasium's 50 steps."""
+@pytest.mark.parametrize("name,key,push", [("Hopper", 1, 0.3), ("Reacher", 2, 0.4),
+                                            ("InvertedDoublePendulum", 2, 0.4)])
+def test_the_mjx_env_of_a_task_steps_as_c_mujoco(name, key, push, quick_jit):
+    """On MJX, the same observation and reward as C MuJoCo after a step from the same state
+    (Reacher and InvertedDoublePendulum: observations that are not per-joint slices)."""
     env = envs.make(name, profile="fast")
-    state = quick_jit(env.reset)(jax.random.PRNGKey(2))
-    action = jnp.full((env.action_size,), 0.4)
+    state = quick_jit(env.reset)(jax.random.PRNGKey(key))
+    action = jnp.full((env.action_size,), push)
     nxt = quick_jit(env.step)(state, action)
     host = envs.host.HostEnv(env, 1, threads=1)
     try:
@@ -106,8 +88,11 @@ def test_the_mjx_env_of_a_non_slice_task_steps_as_c_mujoco(name, quick_jit):
         host.close()
     np.testing.assert_allclose(res.obs[0], nxt.obs, rtol=1e-3, atol=1e-3)
     assert abs(float(res.reward[0]) - float(nxt.reward)) < 1e-3
-    if name == "Reacher":
-        goals = jax.vmap(env.sample_initial)(jax.random.split(jax.random.PRNGKey(0), 256))[0]
-        radius = np.linalg.norm(np.asarray(goals[:, -2:]), axis=1)
-        assert radius.max() < 0.2 and radius.min() >= 0.0 and np.median(radius) > 0.1
-        assert env.max_steps == 50
+
+
+def test_reacher_goals_lie_in_the_disc_and_episodes_last_50_steps():
+    env = envs.make("Reacher", profile="fast")
+    goals = jax.vmap(env.sample_initial)(jax.random.split(jax.random.PRNGKey(0), 256))[0]
+    radius = np.linalg.norm(np.asarray(goals[:, -2:]), axis=1)
+    assert radius.max() < 0.2 and radius.min() >= 0.0 and np.median(radius) > 0.1
+    assert env.max_steps == 50

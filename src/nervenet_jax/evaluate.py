@@ -13,6 +13,7 @@ import numpy as np
 from nervenet_jax import envs, factory, models
 from nervenet_jax import graph as graph_lib
 from nervenet_jax.checkpoint import Checkpoint
+from nervenet_jax.checkpoint import load as load_checkpoint
 from nervenet_jax.envs import host
 from nervenet_jax.flags import add_backend_flag, number
 from nervenet_jax.models import Network
@@ -285,14 +286,12 @@ def evaluate(policy: Policy, episodes: int = 100, deterministic: bool = False, s
 # -- the evaluate command ---------------------------------------------------------------------
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from nervenet_jax import checkpoint
-
     if args.checkpoint == "random":
         if not args.env:
             raise ValueError("evaluating the random policy needs --env NAME")
         policy = random_policy(args.env, args.profile or "faithful", args.max_steps)
     else:
-        ckpt = checkpoint.load(args.checkpoint, xml=args.xml)
+        ckpt = load_checkpoint(args.checkpoint, xml=args.xml)
         if ckpt.config.env.multi and not args.env:  # every body of a several-body checkpoint
             results = {name: evaluate(
                 policy_for(ckpt, name, args.transfer, args.profile or "faithful",
