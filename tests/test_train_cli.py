@@ -299,6 +299,8 @@ def compile_cache(tmp_path):
 
     min_time = jax.config.jax_persistent_cache_min_compile_time_secs
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    # JAX opens its cache once per process: an earlier test's train fixed the folder
+    compilation_cache.reset_cache()
     jax.monitoring.register_event_listener(listen)
     yield tmp_path / "xla", hits
     jax.monitoring.unregister_event_listener(listen)
