@@ -18,7 +18,7 @@ FIELDS = ("device", "env", "model", "profile", "num_envs", "seeds", "raw_env_ste
 @pytest.fixture(scope="module")
 def records(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    plan = bench.BenchPlan(envs=("SnakeThree",), models=("mlp",), profiles=("fast",),
+    plan = bench.BenchPlan(envs=("InvertedPendulum",), models=("mlp",), profiles=("fast",),
                            num_envs=(2,), seeds=(1, 2), unroll_length=4, iterations=1,
                            raw_steps=4, reset_pool=2)
     return bench.run(plan, out), out
@@ -28,7 +28,7 @@ def test_one_record_per_configuration_written_as_json(records):
     recs, out = records
     assert [(r["model"], r["seeds"]) for r in recs] == [("mlp", 1), ("mlp", 2)]
     files = sorted(out.glob("*.json"))
-    assert [p.name.endswith(f"_SnakeThree_mlp_pool2_fast_n2_s{s}.json") for p, s in
+    assert [p.name.endswith(f"_InvertedPendulum_mlp_pool2_fast_n2_s{s}.json") for p, s in
             zip(files, (1, 2), strict=True)] == [True, True]
     for rec, path in zip(recs, files, strict=True):
         assert json.loads(path.read_text()) == rec
@@ -43,7 +43,7 @@ def test_multi_seed_record_has_its_wall_ratio(records):
     assert "wall_ratio_vs_one_seed" not in one
     assert two["wall_ratio_vs_one_seed"] == pytest.approx(two["train_wall_s"] / one["train_wall_s"])
     table = bench_records_lib.render([one, two])
-    assert table.count("\n") == 3 and "SnakeThree" in table
+    assert table.count("\n") == 3 and "InvertedPendulum" in table
 
 
 def test_training_in_calls_is_timed_as_the_cli_runs_it(tmp_path, monkeypatch):

@@ -16,7 +16,7 @@ from nervenet_jax import checkpoint, factory
 from nervenet_jax.config import TrainConfig
 from nervenet_jax.train import make_train
 
-TRAIN = ["--env", "SnakeThree", "--model", "mlp", "--num-envs", "4", "--unroll-length", "8",
+TRAIN = ["--env", "InvertedPendulum", "--model", "mlp", "--num-envs", "4", "--unroll-length", "8",
          "--num-minibatches", "1", "--update-epochs", "1", "--profile", "fast",
          "--max-episode-steps", "20", "--reset-pool", "2", "--no-progress"]
 

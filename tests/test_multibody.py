@@ -14,7 +14,7 @@ from nervenet_jax.cli import main
 from nervenet_jax.config import NetworkConfig, PerfConfig, TrainConfig
 from nervenet_jax.ppo.losses import Batch, LossConfig, multi_ppo_loss, ppo_loss
 
-BODIES = ("WalkerOstrich", "SnakeThree")  # two families: the union of their node kinds
+BODIES = ("WalkerOstrich", "InvertedPendulum")  # two families: the union of their node kinds
 TINY = TrainConfig.from_flat(env=",".join(BODIES), model="nervenet", total_steps=2 * 4 * 8,
                              num_envs=4, unroll_length=8, num_minibatches=2, update_epochs=2,
                              prop_steps=2, profile="fast", max_episode_steps=20, reset_pool=4,
@@ -162,8 +162,8 @@ def test_a_body_of_the_set_evaluates_with_its_own_normaliser(trained):
     from nervenet_jax import evaluate
 
     ck = checkpoint.load(trained)
-    policy = evaluate.policy_for(ck, "SnakeThree", profile="fast", max_steps=5)
-    size = envs.agent_graph("SnakeThree").observation_size
+    policy = evaluate.policy_for(ck, BODIES[1], profile="fast", max_steps=5)
+    size = factory.agent_graph(BODIES[1], "nervenet").observation_size
     np.testing.assert_allclose(policy.obs_stats.mean, ck.obs_stats.mean[1, :size])
     assert policy.network.bodies == 0  # the body's own network
 

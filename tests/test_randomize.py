@@ -55,12 +55,15 @@ def test_a_drawn_scale_steps_as_the_perturbed_body(quick_jit):
     scales = {k: float(v) for k, v in state.info["physics"].items()}
     fixed = envs.make("SnakeThree", profile="fast", perturb=scales)
     action = jnp.full((rand.action_size,), 0.7)
-    a = quick_jit(rand.step)(state, action)
+    step = quick_jit(rand.step)
+    a = step(state, action)
     plain = state.replace(info={k: v for k, v in state.info.items() if k != "physics"})
     b = quick_jit(fixed.step)(plain, action)
     np.testing.assert_allclose(a.data.qpos, b.data.qpos, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(a.reward, b.reward, rtol=1e-5, atol=1e-6)
-    nominal = quick_jit(envs.make("SnakeThree", profile="fast").step)(plain, action)
+    # scales of one: the nominal body, by the same program
+    ones = {k: jnp.ones_like(v) for k, v in state.info["physics"].items()}
+    nominal = step(state.replace(info=dict(state.info, physics=ones)), action)
     assert not np.allclose(a.data.qpos, nominal.data.qpos)  # the scales reached the physics
 
 

@@ -198,13 +198,15 @@ def test_treenet_trains_with_a_reset_pool_and_kind_pooled_statistics(quick_jit):
 
 
 def test_short_run_improves_the_return():
-    cfg = TrainConfig.from_flat(env="SnakeThree", model="mlp", total_steps=40_000, num_envs=16,
-                      unroll_length=64, num_minibatches=4, update_epochs=4, profile="fast",
-                      max_episode_steps=1000)
+    """The pendulum balances longer: the return of the last third of the iterations is twice
+    the first iteration's (which acts with the initial policy) and above the first third's."""
+    cfg = TrainConfig.from_flat(env="InvertedPendulum", model="mlp", total_steps=24_576,
+                                num_envs=16, unroll_length=64, num_minibatches=4,
+                                update_epochs=4)
     _, metrics = jax.jit(make_train(cfg))(jax.random.PRNGKey(0))
-    r = np.asarray(metrics["mean_reward"])  # per-step reward of each iteration's rollouts
+    r = np.asarray(metrics["episode_return"])  # mean return of the episodes each one finished
     third = len(r) // 3
-    assert r[-third:].mean() > r[0] + 0.05, r  # the first iteration acts with the initial policy
+    assert r[-third:].mean() > 2 * r[0], r
     assert r[-third:].mean() > r[:third].mean(), r
 
 
@@ -311,7 +313,7 @@ def compile_cache(tmp_path):
 
 def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
     run, (cache, hits) = tmp_path / "run", compile_cache
-    args = ["train", "--env", "SnakeThree", "--model", "nervenet", "--seeds", "0,1",
+    args = ["train", "--env", "InvertedPendulum", "--model", "nervenet", "--seeds", "0,1",
             "--total-steps", "256", "--num-envs", "8", "--unroll-length", "16",
             "--num-minibatches", "2", "--update-epochs", "1", "--prop-steps", "2",
             "--profile", "fast", "--max-episode-steps", "20", "--reset-pool", "4",
@@ -331,20 +333,20 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
     assert len(hits) >= 2
     capsys.readouterr()
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["config"]["env"]["name"] == "SnakeThree" and cfg["seeds"] == [0, 1]
+    assert cfg["config"]["env"]["name"] == "InvertedPendulum" and cfg["seeds"] == [0, 1]
     assert cfg["target_steps"] == 256
     for s in (0, 1):
         lines = (run / f"seed{s}" / "metrics.jsonl").read_text().splitlines()
         rows = [json.loads(x) for x in lines]
         assert len(rows) == 2 and rows[-1]["env_steps"] == 256
         assert (run / f"seed{s}" / "checkpoint.npz").is_file()
-    # zero-shot on a bigger snake, JSON out
-    assert main(["evaluate", str(run), "--env", "SnakeFour", "--episodes", "3",
+    # JSON out (zero-shot on other bodies: the MLP-Bind and shipped-checkpoint tests)
+    assert main(["evaluate", str(run), "--env", "InvertedPendulum", "--episodes", "3",
                  "--max-steps", "10", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     for key in ("reward_mean", "reward_std", "reward_max", "distance_mean", "distance_std"):
         assert np.isfinite(result[key])
-    assert result["episodes"] == 3 and result["env"] == "SnakeFour"
+    assert result["episodes"] == 3 and result["env"] == "InvertedPendulum"
     assert main(["plot", str(run), "--out", str(tmp_path / "curve.png")]) == 0
     assert (tmp_path / "curve.png").stat().st_size > 1000
     # a run stopped early has no best/: finalize picks it from the seeds' checkpoints
@@ -386,7 +388,7 @@ def test_cli_train_evaluate_plot(tmp_path, capsys, compile_cache):
         for a, b in zip(jax.tree_util.tree_leaves(before.params),
                         jax.tree_util.tree_leaves(after.params)):
             np.testing.assert_allclose(a, b, atol=1e-6)
-    assert main(["train", "--resume", str(run), "--env", "SnakeFour", "--total-steps", "128",
+    assert main(["train", "--resume", str(run), "--env", "Swimmer", "--total-steps", "128",
                  "--out", str(tmp_path / "x")]) == 2
     assert "nervenet-jax transfer" in capsys.readouterr().err
 

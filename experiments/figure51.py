@@ -1,0 +1,189 @@
+"""Figure 5.1: NerveNet, MLP and TreeNet on Gymnasium's eight MuJoCo tasks, 3 seeds each.
+
+    python experiments/figure51.py train --tasks InvertedPendulumPaper,Reacher --steps 1e6
+    python experiments/figure51.py record runs/figure51/nervenet-Reacher   # a run made elsewhere
+    python experiments/figure51.py plot    # the records -> docs/figure51.png and a table
+
+``train`` trains each (task, model) with its seeds in one program (``driver.run_training``,
+runs under ``runs/figure51/<model>-<task>``) by the paper's recipe (Table A.1: 2,048 steps per
+update as 32 envs x 64, 10 epochs of 32 minibatches, gamma 0.99, lambda 0.95, clip 0.2, the
+adaptive learning rate from 3e-4; Gymnasium's own physics) and writes its record. ``record``
+writes the record of a finished run folder. A record,
+``benchmarks/results/figure51/<model>-<task>.json``, keeps every seed's training curve (env
+steps, mean return of the episodes finished in each update), its final training return (the
+mean over the last 10% of updates, as ``train`` reports it) and a deterministic evaluation of
+its final checkpoint (C MuJoCo, the task's physics, 10 episodes, evaluation seed 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+TASKS = ("InvertedPendulumPaper", "InvertedDoublePendulum", "Reacher", "Swimmer", "HalfCheetah",
+         "Hopper", "Walker2d", "Ant")
+MODELS = ("mlp", "treenet", "nervenet")
+RECIPE = dict(num_envs=32, unroll_length=64, num_minibatches=32, update_epochs=10,
+              profile="faithful", checkpoint_every=50)
+RECORDS = Path("benchmarks/results/figure51")
+EVAL_EPISODES = 10
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The metrics rows of one seed (``metrics.jsonl`` or its gzipped copy)."""
+    plain, packed = path / "metrics.jsonl", path / "metrics.jsonl.gz"
+    text = plain.read_text() if plain.exists() else gzip.decompress(packed.read_bytes()).decode()
+    return [json.loads(x) for x in text.splitlines() if x.strip()]
+
+
+def record_of(folder: Path, episodes: int = EVAL_EPISODES) -> dict:
+    """The record of a finished run folder: curves, final training returns, evaluations."""
+    from nervenet_jax import checkpoint, driver, evaluate
+
+    cfg = json.loads((folder / "config.json").read_text())
+    seeds = [int(s) for s in cfg["seeds"]]
+    summary = json.loads((folder / "summary.json").read_text())
+    curves, final, scored = {}, {}, {}
+    for s in seeds:
+        rows = read_rows(folder / f"seed{s}")
+        curves[str(s)] = [[int(r["env_steps"]), r.get("episode_return")] for r in rows]
+        final[str(s)] = driver.recent_return(rows)
+        policy = evaluate.policy_for(checkpoint.load(folder / f"seed{s}"))
+        scored[str(s)] = evaluate.evaluate(policy, episodes, deterministic=True,
+                                         seed=0)["reward_mean"]
+    flat = cfg["config"]
+    return {"task": flat["env"]["name"], "model": flat["network"]["model"], "seeds": seeds,
+            "env_steps_per_seed": summary["env_steps_per_seed"], "device": summary["device"],
+            "compile_s": summary["compile_s"], "wall_s": summary["wall_s"],
+            "config": flat, "final_return": final,
+            "final_return_mean": float(np.mean(list(final.values()))),
+            "final_return_std": float(np.std(list(final.values()))),
+            "eval_episodes": episodes, "eval_return": scored,
+            "eval_return_mean": float(np.mean(list(scored.values()))), "curves": curves}
+
+
+def train(task: str, model: str, steps: int, seeds: list[int], runs: Path) -> Path:
+    """Train one (task, model) by the recipe; returns its run folder."""
+    from nervenet_jax import driver
+    from nervenet_jax.config import TrainConfig
+
+    config = TrainConfig.from_flat(env=task, model=model, total_steps=steps, seeds=tuple(seeds),
+                                   **RECIPE)
+    folder = runs / f"{model}-{task}"
+    t0 = time.perf_counter()
+    res = driver.run_training(config, folder, on_compiled=lambda s: print(
+        f"[{model} {task}] compiled in {s:.0f} s", file=sys.stderr, flush=True))
+    print(f"[{model} {task}] {steps} steps x {len(seeds)} seeds in "
+          f"{time.perf_counter() - t0:.0f} s; final returns "
+          f"{[round(v['final_return'], 1) for v in res['seeds'].values()]}",
+          file=sys.stderr, flush=True)
+    return folder
+
+
+def write(rec: dict, out: Path) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{rec['model']}-{rec['task']}.json"
+    path.write_text(json.dumps(rec, indent=1))
+    return path
+
+
+def load_records(folder: Path) -> dict[tuple[str, str], dict]:
+    recs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    return {(r["task"], r["model"]): r for r in recs}
+
+
+def table(recs: dict[tuple[str, str], dict]) -> str:
+    """Markdown: per task and model, the seeds' mean final training return (+- std over seeds)
+    and the deterministic evaluation's mean."""
+    head = "| task | steps per seed | " + " | ".join(
+        f"{m} (train / eval)" for m in MODELS) + " |"
+    lines = [head, "|" + " --- |" * (2 + len(MODELS))]
+    for task in TASKS:
+        row = [r for (t, _), r in recs.items() if t == task]
+        if not row:
+            continue
+        cells = []
+        for m in MODELS:
+            r = recs.get((task, m))
+            cells.append("-" if r is None else f"{r['final_return_mean']:.1f} +- "
+                         f"{r['final_return_std']:.1f} / {r['eval_return_mean']:.1f}")
+        steps = max(r["env_steps_per_seed"] for r in row)
+        lines.append(f"| {task} | {steps / 1e6:.2g}M | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def plot(recs: dict[tuple[str, str], dict], out: Path) -> None:
+    """One panel per task: each model's mean training curve over seeds, +- one std."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in TASKS if any(k[0] == t for k in recs)]
+    cols = min(4, len(tasks))
+    rows = -(-len(tasks) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+    colours = {"mlp": "tab:blue", "treenet": "tab:green", "nervenet": "tab:red"}
+    for ax, task in zip(axes.flat, tasks):
+        for m in MODELS:
+            r = recs.get((task, m))
+            if r is None:
+                continue
+            curves = [np.array([(x, np.nan if y is None else y) for x, y in c], float)
+                      for c in r["curves"].values()]
+            n = min(len(c) for c in curves)
+            x = curves[0][:n, 0]
+            ys = np.stack([c[:n, 1] for c in curves])
+            mean, std = np.nanmean(ys, 0), np.nanstd(ys, 0)
+            ax.plot(x, mean, color=colours[m], label=m, lw=1.2)
+            ax.fill_between(x, mean - std, mean + std, color=colours[m], alpha=0.2, lw=0)
+        ax.set_title(task, fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.axis("off")
+    axes.flat[0].set_ylabel("training return")
+    axes.flat[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train", help="train and record (task, model) pairs")
+    t.add_argument("--tasks", default=",".join(TASKS))
+    t.add_argument("--models", default=",".join(MODELS))
+    t.add_argument("--steps", type=float, default=1e6, help="env steps per seed")
+    t.add_argument("--seeds", default="0,1,2")
+    t.add_argument("--runs", type=Path, default=Path("runs/figure51"))
+    r = sub.add_parser("record", help="write the records of finished run folders")
+    r.add_argument("folders", nargs="+", type=Path)
+    g = sub.add_parser("plot", help="the records -> a figure and a markdown table")
+    g.add_argument("--out", type=Path, default=Path("docs/figure51.png"))
+    for q in (t, r, g):
+        q.add_argument("--records", type=Path, default=RECORDS)
+    args = p.parse_args()
+    if args.cmd == "train":
+        seeds = [int(s) for s in args.seeds.split(",")]
+        for task in args.tasks.split(","):
+            for model in args.models.split(","):
+                folder = train(task, model, int(args.steps), seeds, args.runs)
+                print(write(record_of(folder), args.records))
+    elif args.cmd == "record":
+        for folder in args.folders:
+            print(write(record_of(folder), args.records))
+    else:
+        recs = load_records(args.records)
+        plot(recs, args.out)
+        print(table(recs))
+
+
+if __name__ == "__main__":
+    main()
