@@ -6,7 +6,10 @@ trained agents, one record per folder.
 writes ``benchmarks/results/robustness/<set>-<Env>.json`` (``<set>``: the folder above,
 ``nervenet``, ``mlp``, ``nervenet-undirected`` ...): per seed the base reward and the
 perturbed / base ratios of the paper's sweep (mass x0.95 .. 0.75, strength x1.25 .. 2.25), 100
-episodes each under ``faithful`` physics with C MuJoCo, and the means over seeds.
+episodes each under ``faithful`` physics with C MuJoCo, and the means over seeds. Other sweeps:
+
+    python experiments/robustness.py checkpoints/nervenet/CentipedeSix \
+        --factors "limb=0.8,0.9,1.1,1.2" --tag limb     # -> <set>-<Env>-limb.json
 """
 
 from __future__ import annotations
@@ -20,30 +23,31 @@ from pathlib import Path
 import numpy as np
 
 from nervenet_jax import checkpoint
-from nervenet_jax.robustness import PAPER_FACTORS, sweep
+from nervenet_jax.robustness import PAPER_FACTORS, parse_factors, sweep
 
 OUT = Path("benchmarks/results/robustness")
 
 
-def run_folder(folder: Path, episodes: int, seed: int, env: str | None) -> dict:
-    """Every seed of ``folder`` through the paper's sweep; the means over seeds."""
+def run_folder(folder: Path, episodes: int, seed: int, env: str | None,
+               factors: dict[str, tuple[float, ...]] = PAPER_FACTORS) -> dict:
+    """Every seed of ``folder`` through the sweep (default the paper's); means over seeds."""
     seeds = checkpoint.load_seeds(folder)
     rows = {}
     for s, ck in seeds.items():
         t0 = time.perf_counter()
-        rows[str(s)] = sweep(ck, env, PAPER_FACTORS, episodes, seed,
+        rows[str(s)] = sweep(ck, env, factors, episodes, seed,
                              progress=lambda line, s=s: print(f"[{folder} seed {s}] {line}",
                                                               file=sys.stderr, flush=True))
         rows[str(s)]["seconds"] = time.perf_counter() - t0
     first = next(iter(seeds.values()))
     out = {"folder": str(folder), "env": env or first.config.env.name,
            "model": first.config.network.model, "episodes": episodes, "eval_seed": seed,
-           "profile": "faithful", "backend": "mujoco", "factors": PAPER_FACTORS, "seeds": rows}
-    for key in ("mass_mean", "strength_mean", "base_reward"):
+           "profile": "faithful", "backend": "mujoco", "factors": factors, "seeds": rows}
+    for key in [f"{name}_mean" for name in factors] + ["base_reward"]:
         out[key] = float(np.mean([r[key] for r in rows.values()]))
-    for name in PAPER_FACTORS:
+    for name in factors:
         out[name] = [float(np.mean([r[name][i] for r in rows.values()]))
-                     for i in range(len(PAPER_FACTORS[name]))]
+                     for i in range(len(factors[name]))]
     return out
 
 
@@ -53,15 +57,20 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="evaluation seed")
     p.add_argument("--env", help="body to sweep (default: each checkpoint's own)")
+    p.add_argument("--factors", help="another sweep, as the robustness command's --factors")
+    p.add_argument("--tag", default="", help="record name suffix (<set>-<Env>-<tag>.json)")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
+    factors = parse_factors(args.factors) if args.factors else PAPER_FACTORS
     args.out.mkdir(parents=True, exist_ok=True)
     for folder in args.folders:
-        rec = run_folder(folder, args.episodes, args.seed, args.env)
-        name = f"{folder.parent.name}-{rec['env']}.json"  # checkpoints/<set>/<Env>
+        rec = run_folder(folder, args.episodes, args.seed, args.env, factors)
+        tag = f"-{args.tag}" if args.tag else ""
+        name = f"{folder.parent.name}-{rec['env']}{tag}.json"  # checkpoints/<set>/<Env>
         (args.out / name).write_text(json.dumps(rec, indent=1))
-        print(f"{folder}: base {rec['base_reward']:.1f}, mass {rec['mass_mean']:.1%}, "
-              f"strength {rec['strength_mean']:.1%} (mean of {len(rec['seeds'])} seeds)")
+        means = ", ".join(f"{k} {rec[k + '_mean']:.1%}" for k in factors)
+        print(f"{folder}: base {rec['base_reward']:.1f}, {means} "
+              f"(mean of {len(rec['seeds'])} seeds)")
 
 
 if __name__ == "__main__":

@@ -20,15 +20,16 @@ SNAKE_PODS = (3, 4, 5, 6, 7, 8, 9, 10)
 CRIPPLED_JOINTS = ("lefthip_0", "ankle_0", "righthip_1", "ankle_1")
 
 
-def _leg(k: int, indent: str) -> list[str]:
-    """One leg (thigh + foot) of a centipede torso: even k on the left, odd k on the right."""
+def _leg(k: int, indent: str, limb: float = 1.0) -> list[str]:
+    """One leg (thigh + foot) of a centipede torso: even k on the left, odd k on the right;
+    ``limb`` scales the thigh's and the foot's length (the hip stays on the torso)."""
     side = -1.0 if k % 2 == 0 else 1.0
     hip = "lefthip" if k % 2 == 0 else "righthip"
-    y_thigh, y_foot = 0.28 * side, 0.6 * side
+    y_hip, y_thigh, y_foot = 0.28 * side, 0.28 * side * limb, 0.6 * side * limb
     axis = "1 0 0" if k % 2 == 0 else "-1 0 0"
     i2 = indent + "  "
     return [
-        f'{indent}<body name="legbody_{k}" pos="0 {y_thigh:g} 0">',
+        f'{indent}<body name="legbody_{k}" pos="0 {y_hip:g} 0">',
         f'{i2}<joint name="{hip}_{k}" type="hinge" pos="0 0 0" axis="0 0 1" range="-40 40"/>',
         f'{i2}<geom name="legGeom_{k}" type="capsule" fromto="0 0 0 0 {y_thigh:g} 0" size="0.08"/>',
         f'{i2}<body name="frontFoot_{k}" pos="0 {y_thigh:g} 0">',
@@ -40,7 +41,7 @@ def _leg(k: int, indent: str) -> list[str]:
     ]
 
 
-def _torso(i: int, n_torsos: int, indent: str) -> list[str]:
+def _torso(i: int, n_torsos: int, indent: str, limb: float = 1.0) -> list[str]:
     """Torso i with its two legs and, recursively, the torsos behind it."""
     i2 = indent + "  "
     if i == 0:
@@ -59,17 +60,19 @@ def _torso(i: int, n_torsos: int, indent: str) -> list[str]:
         ]
     lines.append(f'{i2}<geom name="torsoGeom_{i}" type="sphere" pos="0 0 0" size="0.25"'
                  ' density="100"/>')
-    lines += _leg(2 * i, i2) + _leg(2 * i + 1, i2)
+    lines += _leg(2 * i, i2, limb) + _leg(2 * i + 1, i2, limb)
     if i + 1 < n_torsos:
-        lines += _torso(i + 1, n_torsos, i2)
+        lines += _torso(i + 1, n_torsos, i2, limb)
     lines.append(f"{indent}</body>")
     return lines
 
 
-def centipede_xml(num_legs: int, crippled: bool = False) -> str:
-    """MJCF text of Centipede-``num_legs`` (CpCentipede when ``crippled``)."""
+def centipede_xml(num_legs: int, crippled: bool = False, limb: float = 1.0) -> str:
+    """MJCF text of Centipede-``num_legs`` (CpCentipede when ``crippled``); ``limb`` scales the
+    length of every leg's thigh and foot (their mass follows from the density)."""
     if num_legs < 4 or num_legs % 2:
         raise ValueError(f"a centipede needs an even number of legs >= 4, got {num_legs}")
+    _check_limb(limb)
     n_torsos = num_legs // 2
     name = ("CpCentipede" if crippled else "Centipede") + NUMBER_WORDS.get(num_legs, str(num_legs))
     motors = []
@@ -101,7 +104,7 @@ def centipede_xml(num_legs: int, crippled: bool = False) -> str:
         '    <geom name="floor" type="plane" pos="0 0 0" size="40 40 40" conaffinity="1"'
         ' condim="3" material="grid" rgba="0.8 0.9 0.8 1"/>',
     ]
-    lines += _torso(0, n_torsos, "    ")
+    lines += _torso(0, n_torsos, "    ", limb)
     lines += ["  </worldbody>", "  <actuator>"]
     lines += [
         f'    <motor name="{j}" joint="{j}" ctrllimited="true" ctrlrange="-1 1" gear="{g}"/>'
@@ -111,10 +114,12 @@ def centipede_xml(num_legs: int, crippled: bool = False) -> str:
     return "\n".join(lines)
 
 
-def snake_xml(num_pods: int) -> str:
-    """MJCF text of Snake-``num_pods`` (Gym's Swimmer extended to ``num_pods`` pods)."""
+def snake_xml(num_pods: int, limb: float = 1.0) -> str:
+    """MJCF text of Snake-``num_pods`` (Gym's Swimmer extended to ``num_pods`` pods); ``limb``
+    scales every pod's length."""
     if num_pods < 2:
         raise ValueError(f"a snake needs at least 2 pods, got {num_pods}")
+    _check_limb(limb)
     name = "Snake" + NUMBER_WORDS.get(num_pods, str(num_pods))
     lines = [
         f'<mujoco model="{name}">',
@@ -134,11 +139,11 @@ def snake_xml(num_pods: int) -> str:
     ]
     indent = "    "
     for i in range(1, num_pods + 1):
-        pos = "0 0 0" if i == 1 else "-1 0 0"
+        pos = "0 0 0" if i == 1 else f"{-limb:g} 0 0"
         lines.append(f'{indent}<body name="podBody_{i}" pos="{pos}">')
         i2 = indent + "  "
         lines.append(f'{i2}<geom name="podGeom_{i}" type="capsule" density="1000"'
-                     ' fromto="0 0 0 -1 0 0" size="0.1"/>')
+                     f' fromto="0 0 0 {-limb:g} 0 0" size="0.1"/>')
         if i == 1:
             lines += [
                 f'{i2}<joint name="slider1" type="slide" pos="0 0 0" axis="1 0 0"/>',
@@ -160,6 +165,31 @@ def snake_xml(num_pods: int) -> str:
     ]
     lines += ["  </actuator>", "</mujoco>", ""]
     return "\n".join(lines)
+
+
+def _check_limb(limb: float) -> None:
+    if not 0.25 <= limb <= 4.0:
+        raise ValueError(f"a limb-length scale must lie in [0.25, 4], got {limb}")
+
+
+def model_xml(name: str, limb: float = 1.0) -> str:
+    """MJCF text of the generated body ``name``; ``limb`` scales its legs' lengths (Centipede,
+    CpCentipede: thighs and feet) or its pods' (Snake). The Walkers take none: their alive
+    bands are heights of the torso, which longer legs would move."""
+    makers = [("CpCentipede", CP_CENTIPEDE_LEGS, lambda n: centipede_xml(n, True, limb)),
+              ("Centipede", CENTIPEDE_LEGS, lambda n: centipede_xml(n, limb=limb)),
+              ("Snake", SNAKE_PODS, lambda n: snake_xml(n, limb))]
+    for family, sizes, make in makers:
+        for n in sizes:
+            if name == family + NUMBER_WORDS[n]:
+                return make(n)
+    if name in WALKER_NAMES:
+        if limb != 1.0:
+            raise ValueError(f"{name}: limb length scales Centipede, CpCentipede and Snake "
+                             "bodies only (a Walker's alive band is a torso height, which "
+                             "longer legs move); perturb its mass, gear or friction instead")
+        return walker_xml(name)
+    raise ValueError(f"no generated body named {name!r}")
 
 
 def all_models() -> dict[str, str]:

@@ -19,7 +19,7 @@ from nervenet_jax.flags import add_backend_flag, number
 PAPER_FACTORS = {"mass": (0.95, 0.90, 0.85, 0.80, 0.75),
                  "strength": (1.25, 1.50, 1.75, 2.00, 2.25)}
 # the ``envs.Perturb`` field each sweep scales
-FIELDS = {"mass": "mass", "strength": "gear", "friction": "friction"}
+FIELDS = {"mass": "mass", "strength": "gear", "friction": "friction", "limb": "limb"}
 
 
 def parse_factors(text: str) -> dict[str, tuple[float, ...]]:
@@ -101,7 +101,8 @@ def add_command(sub: argparse._SubParsersAction) -> None:
     rb.add_argument("--env", help="environment (default: the one it was trained on)")
     rb.add_argument("--episodes", type=number, default=100)
     rb.add_argument("--factors", help="other sweeps, e.g. 'mass=0.9,0.8;strength=1.5;"
-                    "friction=0.5' (default: the paper's mass x0.95..0.75, strength x1.25..2.25)")
+                    "friction=0.5;limb=1.2' (limb: leg length; default: the paper's mass "
+                    "x0.95..0.75, strength x1.25..2.25)")
     rb.add_argument("--profile", choices=["faithful", "fast"], default="faithful")
     rb.add_argument("--transfer", choices=["mlpaa", "mlpp"], help="MLP weight transfer scheme")
     rb.add_argument("--seed", type=int, default=0)

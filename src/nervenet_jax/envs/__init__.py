@@ -30,7 +30,7 @@ from nervenet_jax.envs.generic import (
     parse_task,
 )
 from nervenet_jax.envs.integrate import DEFAULT_RK4_LOOP, RK4_LOOPS
-from nervenet_jax.envs.perturb import Perturb, perturb_model
+from nervenet_jax.envs.perturb import Perturb, as_perturb, perturb_model
 from nervenet_jax.envs.randomize import Randomize, parse_randomize
 from nervenet_jax.envs.snake import Snake
 from nervenet_jax.envs.walker import Walker
@@ -121,15 +121,19 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
         randomize = parse_randomize(randomize)
     if max_steps <= 0:
         raise ValueError(f"max_steps must be positive, got {max_steps}")
+    limb = as_perturb(perturb).limb
+    if limb != 1.0 and (is_mjcf_path(name) or name in gym_tasks.SPECS):
+        raise ValueError(f"{name}: a limb-length perturbation needs a body this package "
+                         "generates (Centipede, CpCentipede, Snake); scale mass, gear or "
+                         "friction instead")
     if is_mjcf_path(name):
         mj_model = load_file(name)
     elif name in gym_tasks.SPECS:
         mj_model = gym_tasks.load(name)
     else:
-        models = assets.all_models()
-        if name not in models:
+        if name not in assets.all_models():
             raise ValueError(_unknown(name))
-        mj_model = mujoco.MjModel.from_xml_string(models[name])
+        mj_model = mujoco.MjModel.from_xml_string(assets.model_xml(name, limb=limb))
     mj_model = apply_profile(mj_model, profile, integrator=integrator, iterations=iterations,
                              ls_iterations=ls_iterations)
     mj_model = perturb_model(mj_model, perturb)

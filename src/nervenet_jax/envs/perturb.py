@@ -1,5 +1,6 @@
 """Perturbed bodies (paper section 5.4): heavier or lighter limbs, stronger or weaker motors,
-more or less friction, applied to the compiled model before MJX or C MuJoCo sees it."""
+more or less friction, applied to the compiled model before MJX or C MuJoCo sees it; longer or
+shorter limbs, written by the body's generator (``assets.model_xml``)."""
 
 from __future__ import annotations
 
@@ -14,11 +15,13 @@ class Perturb(NamedTuple):
     """Scales of a body's physics. ``mass`` scales every body's mass and inertia together (as
     the release's density files do: a uniform density change of geoms that define the
     inertia), ``gear`` every motor's gear (the paper's strength), ``friction`` every geom's
-    friction coefficients."""
+    friction coefficients, ``limb`` the length of every leg (Centipede, CpCentipede: thigh and
+    foot) or pod (Snake), the generator's (mass follows the new volume at the same density)."""
 
     mass: float = 1.0
     gear: float = 1.0
     friction: float = 1.0
+    limb: float = 1.0
 
     def validate(self) -> Perturb:
         for name, value in self._asdict().items():
@@ -40,8 +43,9 @@ def as_perturb(perturb: Perturb | dict | None) -> Perturb:
 
 
 def perturb_model(model: mujoco.MjModel, perturb: Perturb | dict | None) -> mujoco.MjModel:
-    """A copy of ``model`` with ``perturb``'s scales applied (the same model if none)."""
-    p = as_perturb(perturb)
+    """A copy of ``model`` with ``perturb``'s scales of the compiled model applied (the same
+    model if none; ``limb`` is the generator's, see ``envs.make``)."""
+    p = as_perturb(perturb)._replace(limb=1.0)
     if p == Perturb():
         return model
     model = copy.copy(model)
