@@ -12,11 +12,14 @@ from nervenet_jax.envs import gym as gym_tasks
 from nervenet_jax.envs import host
 from nervenet_jax.envs.base import (
     METRIC_KEYS,
+    PHYSICS_IMPLS,
     PROFILES,
     MjxEnv,
     PhysicsProfile,
     State,
     apply_profile,
+    check_physics_impl,
+    warp_installed,
 )
 from nervenet_jax.envs.centipede import Centipede
 from nervenet_jax.envs.generic import (
@@ -37,11 +40,12 @@ from nervenet_jax.envs.walker import Walker
 from nervenet_jax.envs.wrappers import AutoReset, Batched, resolve_batch_mode
 from nervenet_jax.graph import AgentGraph, ObsSpec
 
-__all__ = ["DEFAULT_RK4_LOOP", "METRIC_KEYS", "PROFILES", "RK4_LOOPS", "TASK_OPTIONS",
-           "AutoReset", "Batched", "Centipede", "Locomotion", "MjxEnv", "Perturb",
+__all__ = ["DEFAULT_RK4_LOOP", "METRIC_KEYS", "PHYSICS_IMPLS", "PROFILES", "RK4_LOOPS",
+           "TASK_OPTIONS", "AutoReset", "Batched", "Centipede", "Locomotion", "MjxEnv", "Perturb",
            "PhysicsProfile", "Randomize", "Snake", "State", "Walker", "agent_graph", "check_mjcf",
-           "family", "file_sha256", "from_mjcf", "host", "is_mjcf_path", "make", "names",
-           "obs_spec", "parse_randomize", "parse_task", "perturb_model", "resolve_batch_mode"]
+           "check_physics_impl", "family", "file_sha256", "from_mjcf", "host", "is_mjcf_path",
+           "make", "names", "obs_spec", "parse_randomize", "parse_task", "perturb_model",
+           "resolve_batch_mode", "warp_installed"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 
@@ -106,7 +110,7 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
          max_steps: int = 1000, integrator: str | None = None, iterations: int | None = None,
          ls_iterations: int | None = None, rk4_loop: str = DEFAULT_RK4_LOOP,
          perturb: Perturb | dict | None = None, randomize: Randomize | str | None = None,
-         task: str = "", **overrides: Any) -> MjxEnv:
+         task: str = "", physics_impl: str = "jax", **overrides: Any) -> MjxEnv:
     """The environment ``name`` (see ``names()``) under a physics ``profile``.
 
     ``integrator``, ``iterations`` and ``ls_iterations`` override the profile's solver
@@ -114,8 +118,9 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
     ``Perturb`` or a dict of its fields) scales the body's mass, motor gears or friction;
     ``randomize`` (a ``Randomize`` or its ``--randomize`` text) draws such scales afresh for
     every episode; ``name`` may be an MJCF file (the generic task of ``envs.Locomotion``, its
-    options in ``task``); further keyword arguments override the task's fields (e.g.
-    ``survive_bonus``).
+    options in ``task``); ``physics_impl`` picks MJX's implementation (``PHYSICS_IMPLS``:
+    ``warp`` runs MuJoCo Warp's kernels); further keyword arguments override the task's fields
+    (e.g. ``survive_bonus``).
     """
     if isinstance(randomize, str):
         randomize = parse_randomize(randomize)
@@ -139,7 +144,7 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
     mj_model = perturb_model(mj_model, perturb)
     fam = family(name)
     common = dict(name=name, mj_model=mj_model, max_steps=max_steps, rk4_loop=rk4_loop,
-                  randomize=randomize,
+                  randomize=randomize, physics_impl=physics_impl,
                   profile=profile if isinstance(profile, str) else "custom")
     try:
         if fam == "Mjcf":

@@ -26,6 +26,9 @@ from nervenet_jax.envs.integrate import (
 from nervenet_jax.envs.randomize import Randomize, draw, scaled_model
 from nervenet_jax.graph import AgentGraph, ObsSpec, from_mjcf
 
+# MJX's implementations: "jax" (XLA) and "warp" (MuJoCo Warp kernels called from the XLA
+# program; needs warp-lang, the mujoco-mjx[warp] extra)
+PHYSICS_IMPLS = ("jax", "warp")
 PHYSICS_STREAM = 0x5CA1E  # folded into a reset key to draw the episode's physics scales
 METRIC_KEYS = ("forward_reward", "ctrl_cost", "contact_cost", "x_position", "distance",
                "nonfinite")
@@ -100,6 +103,35 @@ def tree_depth(model: mujoco.MjModel) -> int:
     return int(depth.max())
 
 
+def warp_installed() -> bool:
+    """Whether MJX can run MuJoCo Warp here (warp-lang importable)."""
+    from mujoco.mjx import warp as mjx_warp
+
+    return bool(mjx_warp.WARP_INSTALLED)
+
+
+def check_physics_impl(impl: str) -> None:
+    """``ValueError`` in one line for an unknown implementation or a missing Warp."""
+    if impl not in PHYSICS_IMPLS:
+        raise ValueError(f"unknown physics implementation {impl!r}; choose one of "
+                         f"{list(PHYSICS_IMPLS)}")
+    if impl == "warp" and not warp_installed():
+        raise ValueError("physics_impl 'warp' needs MuJoCo Warp: pip install warp-lang")
+
+
+def put_physics(model: mujoco.MjModel, impl: str, contact_forces: bool,
+                device: jax.Device) -> mjx.Model:
+    """The MJX model of ``model`` on ``device`` under ``impl``. ``contact_forces``: every step
+    also computes the bodies' contact forces (``cfrc_ext``), which Warp does inside its step
+    (its option ``run_rne_postconstraint``) and MJX's JAX step leaves to
+    ``mjx.rne_postconstraint`` (``MjxEnv._post_step``)."""
+    mx = mjx.put_model(model, impl=impl, device=device)
+    if impl == "warp" and contact_forces:
+        mx = mx.replace(opt=mx.opt.replace(
+            _impl=mx.opt._impl.replace(run_rne_postconstraint=True)))
+    return mx
+
+
 def finite(*arrays: jax.Array) -> jax.Array:
     """True where every array is entirely finite (reduced over all axes)."""
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in arrays]))
@@ -120,18 +152,26 @@ class MjxEnv:
     rk4_loop: str = DEFAULT_RK4_LOOP
     # Domain randomisation (``envs/randomize.py``): physics scales drawn at every reset
     randomize: Randomize | None = None
+    # MJX's implementation (PHYSICS_IMPLS); Warp steps RK4 by its own integrator
+    physics_impl: str = "jax"
 
     def __post_init__(self) -> None:
         if self.rk4_loop not in RK4_LOOPS:
             raise ValueError(f"unknown rk4_loop {self.rk4_loop!r}; choose one of {RK4_LOOPS}")
+        check_physics_impl(self.physics_impl)
+        warp = self.physics_impl == "warp"
+        if warp and self.randomize is not None:
+            raise ValueError("randomize scales the MJX model inside the program, which "
+                             "physics_impl 'warp' does not batch; use physics_impl 'jax'")
         rk4 = self.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-        rolled = self.rk4_loop == "rolled" and rk4  # the loop matters under RK4 only
+        rolled = self.rk4_loop == "rolled" and rk4 and not warp  # the loop matters under RK4
         if rolled and (problem := rolled_rk4_problem(self.mj_model)):
             raise ValueError(f"{self.name}: {problem}; pass rk4_loop='mjx' (mjx.step)")
         # this process's own device: of several processes (hosts), jax.devices()[0] (MJX's
         # default) is process 0's, which the others cannot hold constants on
-        object.__setattr__(self, "mjx_model", mjx.put_model(self.mj_model, impl="jax",
-                                                            device=jax.local_devices()[0]))
+        object.__setattr__(self, "mjx_model", put_physics(
+            self.mj_model, self.physics_impl, self.reads_contact_forces,
+            jax.local_devices()[0]))
         object.__setattr__(self, "graph", from_mjcf(self.mj_model, self.obs_spec, name=self.name))
         object.__setattr__(self, "physics_step", rk4_step if rolled else mjx.step)
 
@@ -144,6 +184,12 @@ class MjxEnv:
     @property
     def observation_size(self) -> int:
         return self.obs_spec.size(self.mj_model)
+
+    @property
+    def reads_contact_forces(self) -> bool:
+        """Whether the task reads the bodies' contact forces (``cfrc_ext``: a contact cost or
+        an observation)."""
+        return False
 
     @property
     def action_size(self) -> int:
@@ -213,7 +259,16 @@ class MjxEnv:
 
     # -- task hooks -----------------------------------------------------------------------
     def _post_step(self, data: mjx.Data, model: mjx.Model) -> mjx.Data:
+        """The contact forces of a task that reads them (Warp's step computes them itself)."""
+        if self.reads_contact_forces and self.physics_impl == "jax":
+            return mjx.rne_postconstraint(model, data)
         return data
+
+    def blank_data(self, model: mjx.Model) -> mjx.Data:
+        """A fresh ``mjx.Data`` for ``model`` (Warp's is laid out from the C model)."""
+        if self.physics_impl == "warp":
+            return mjx.make_data(self.mj_model, impl="warp")
+        return mjx.make_data(model, impl="jax")
 
     def sample_initial(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
         """An episode's initial (qpos, qvel) before any rejection (pure ``jax.random``)."""
@@ -240,5 +295,5 @@ class MjxEnv:
 
     def _data_from(self, qpos: jax.Array, qvel: jax.Array, model: mjx.Model) -> mjx.Data:
         """``mjx.Data`` at (qpos, qvel), with positions and contact forces computed."""
-        data = mjx.make_data(model, impl="jax").replace(qpos=qpos, qvel=qvel)
+        data = self.blank_data(model).replace(qpos=qpos, qvel=qvel)
         return self._post_step(mjx.forward(model, data), model)

@@ -43,8 +43,9 @@ class Centipede(MjxEnv):
     def contact_cost_weight(self) -> float:
         return 2e-3 / self.num_legs
 
-    def _post_step(self, data: mjx.Data, model: mjx.Model) -> mjx.Data:
-        return mjx.rne_postconstraint(model, data)
+    @property
+    def reads_contact_forces(self) -> bool:
+        return True  # the contact cost
 
     def _cfrc(self, data: mjx.Data) -> jax.Array:
         return jnp.clip(data._impl.cfrc_ext, -1.0, 1.0)
@@ -82,7 +83,7 @@ class Centipede(MjxEnv):
         sample = self.sample_initial
 
         def bad(qpos: jax.Array) -> jax.Array:
-            d = mjx.make_data(self.mjx_model, impl="jax").replace(qpos=qpos)
+            d = self.blank_data(self.mjx_model).replace(qpos=qpos)
             return self._terminated(mjx.kinematics(self.mjx_model, d))
 
         def cond(carry):

@@ -24,7 +24,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from nervenet_jax.envs.base import MjxEnv
 from nervenet_jax.graph import AgentGraph, ObsSpec
@@ -141,8 +140,9 @@ class GymTask(MjxEnv):
     def ctrl_of(self, action):
         return self.ctrl_low + (action + 1.0) * 0.5 * (self.ctrl_high - self.ctrl_low)
 
-    def _post_step(self, data: mjx.Data, model: mjx.Model) -> mjx.Data:
-        return mjx.rne_postconstraint(model, data) if self.spec.obs.cfrc_ext else data
+    @property
+    def reads_contact_forces(self) -> bool:
+        return bool(self.spec.obs.cfrc_ext or self.spec.contact_cost)
 
     def _cfrc(self, data) -> jax.Array:
         return jnp.clip(data._impl.cfrc_ext[1:], -1.0, 1.0)

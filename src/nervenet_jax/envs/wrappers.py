@@ -150,6 +150,10 @@ class Batched:
 
     def __post_init__(self) -> None:
         base = self.env.env if isinstance(self.env, AutoReset) else self.env
+        if base.physics_impl != "jax":
+            raise ValueError(f"{base.name}: a batch of {base.physics_impl} environments is not "
+                             "a stack of single ones (MuJoCo Warp shares its contact buffers "
+                             "across the batch); batch environments of physics_impl='jax'")
         object.__setattr__(self, "mode", resolve_batch_mode(base, self.mode))
 
     def __getattr__(self, name: str) -> Any:
