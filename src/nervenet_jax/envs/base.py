@@ -104,10 +104,12 @@ def tree_depth(model: mujoco.MjModel) -> int:
 
 
 def warp_installed() -> bool:
-    """Whether MJX can run MuJoCo Warp here (warp-lang importable)."""
-    from mujoco.mjx import warp as mjx_warp
-
-    return bool(mjx_warp.WARP_INSTALLED)
+    """Whether MJX can run MuJoCo Warp here (an MJX with Warp support, warp-lang importable)."""
+    try:
+        from mujoco.mjx import warp as mjx_warp
+    except ImportError:
+        return False
+    return bool(getattr(mjx_warp, "WARP_INSTALLED", False))
 
 
 def check_physics_impl(impl: str) -> None:
