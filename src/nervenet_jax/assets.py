@@ -7,6 +7,8 @@ the committed files under ``assets/mjcf/`` can be checked against the generator.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 NUMBER_WORDS = {
@@ -172,38 +174,43 @@ def _check_limb(limb: float) -> None:
         raise ValueError(f"a limb-length scale must lie in [0.25, 4], got {limb}")
 
 
+def _makers(limb: float) -> dict[str, Callable[[], str]]:
+    """Every generated body's name and the function that writes it (legs or pods ``limb``
+    times as long; the Walkers only at 1)."""
+    makers: dict[str, Callable[[], str]] = {}
+    for n in CENTIPEDE_LEGS:
+        makers["Centipede" + NUMBER_WORDS[n]] = partial(centipede_xml, n, limb=limb)
+    for n in CP_CENTIPEDE_LEGS:
+        makers["CpCentipede" + NUMBER_WORDS[n]] = partial(centipede_xml, n, True, limb)
+    for n in SNAKE_PODS:
+        makers["Snake" + NUMBER_WORDS[n]] = partial(snake_xml, n, limb)
+    for name in WALKER_NAMES:
+        makers[name] = partial(walker_xml, name)
+    return makers
+
+
+def generated_names() -> list[str]:
+    """The names of the generated bodies (Centipede, CpCentipede, Snake, the Walkers)."""
+    return list(_makers(1.0))
+
+
 def model_xml(name: str, limb: float = 1.0) -> str:
     """MJCF text of the generated body ``name``; ``limb`` scales its legs' lengths (Centipede,
     CpCentipede: thighs and feet) or its pods' (Snake). The Walkers take none: their alive
     bands are heights of the torso, which longer legs would move."""
-    makers = [("CpCentipede", CP_CENTIPEDE_LEGS, lambda n: centipede_xml(n, True, limb)),
-              ("Centipede", CENTIPEDE_LEGS, lambda n: centipede_xml(n, limb=limb)),
-              ("Snake", SNAKE_PODS, lambda n: snake_xml(n, limb))]
-    for family, sizes, make in makers:
-        for n in sizes:
-            if name == family + NUMBER_WORDS[n]:
-                return make(n)
-    if name in WALKER_NAMES:
-        if limb != 1.0:
-            raise ValueError(f"{name}: limb length scales Centipede, CpCentipede and Snake "
-                             "bodies only (a Walker's alive band is a torso height, which "
-                             "longer legs move); perturb its mass, gear or friction instead")
-        return walker_xml(name)
-    raise ValueError(f"no generated body named {name!r}")
+    makers = _makers(limb)
+    if name not in makers:
+        raise ValueError(f"no generated body named {name!r}")
+    if name in WALKER_NAMES and limb != 1.0:
+        raise ValueError(f"{name}: limb length scales Centipede, CpCentipede and Snake "
+                         "bodies only (a Walker's alive band is a torso height, which "
+                         "longer legs move); perturb its mass, gear or friction instead")
+    return makers[name]()
 
 
 def all_models() -> dict[str, str]:
     """Every generated model, by name."""
-    models: dict[str, str] = {}
-    for n in CENTIPEDE_LEGS:
-        models["Centipede" + NUMBER_WORDS[n]] = centipede_xml(n)
-    for n in CP_CENTIPEDE_LEGS:
-        models["CpCentipede" + NUMBER_WORDS[n]] = centipede_xml(n, crippled=True)
-    for n in SNAKE_PODS:
-        models["Snake" + NUMBER_WORDS[n]] = snake_xml(n)
-    for name in WALKER_NAMES:
-        models[name] = walker_xml(name)
-    return models
+    return {name: make() for name, make in _makers(1.0).items()}
 
 
 def write_assets(directory: str | Path) -> list[Path]:

@@ -58,7 +58,7 @@ def names() -> list[str]:
         standard = list(gym_tasks.SPECS)
     except ValueError:
         standard = []
-    return list(assets.all_models()) + standard
+    return assets.generated_names() + standard
 
 
 def family(name: str) -> str:
@@ -95,11 +95,10 @@ def agent_graph(name: str, star: bool = False) -> AgentGraph:
         return gym_tasks.task_graph(name, graph_lib.from_mjcf(gym_tasks.load(name),
                                                               obs_spec(name), star=star,
                                                               name=name))
-    models = assets.all_models()
-    if name not in models:
+    if name not in assets.generated_names():
         raise ValueError(_unknown(name))
-    return graph_lib.from_mjcf(mujoco.MjModel.from_xml_string(models[name]), obs_spec(name),
-                               star=star, name=name)
+    return graph_lib.from_mjcf(mujoco.MjModel.from_xml_string(assets.model_xml(name)),
+                               obs_spec(name), star=star, name=name)
 
 
 def _unknown(name: str) -> str:
@@ -136,7 +135,7 @@ def make(name: str, profile: str = "faithful", frame_skip: int | None = None,
     elif name in gym_tasks.SPECS:
         mj_model = gym_tasks.load(name)
     else:
-        if name not in assets.all_models():
+        if name not in assets.generated_names():
             raise ValueError(_unknown(name))
         mj_model = mujoco.MjModel.from_xml_string(assets.model_xml(name, limb=limb))
     mj_model = apply_profile(mj_model, profile, integrator=integrator, iterations=iterations,
