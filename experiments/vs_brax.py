@@ -179,25 +179,27 @@ def main() -> None:
     except Exception:  # noqa: BLE001 - versions are informative only
         pass
     models = [m for m in args.models.split(",") if m]
+    args.out.mkdir(parents=True, exist_ok=True)
+    slug = rec["device"].lower().replace(" ", "-").replace("(", "").replace(")", "")
+    path = args.out / f"{slug}_{args.env}_{args.profile}_n{args.num_envs}.json"
     if "brax" in models:
         # Brax's wrappers end the episodes; the env's own limit lies past them
         env = envs.make(args.env, profile=args.profile, max_steps=args.episode_length + 1)
         rec.update(run_brax(env, args, steps))
         print(f"brax: {rec['brax_env_steps_per_s']} env steps/s, reward {rec['brax_reward']:.1f}",
               file=sys.stderr, flush=True)
+        path.write_text(json.dumps(rec, indent=1))  # each model's numbers kept as they come
     for model in (m for m in models if m != "brax"):
         ours = run_ours(args.env, model, args, steps)
         rec[model] = ours
         print(f"{model}: {ours['train_env_steps_per_s']:.0f} env steps/s, reward "
               f"{ours['reward']:.1f}", file=sys.stderr, flush=True)
+        path.write_text(json.dumps(rec, indent=1))
     if "mlp" in rec:  # the like-for-like pair: Brax's MLP and this project's
         rec["model"] = "mlp"
         rec["train_env_steps_per_s"] = rec["mlp"]["train_env_steps_per_s"]
         if rec.get("brax_env_steps_per_s"):
             rec["mlp_over_brax"] = rec["train_env_steps_per_s"] / rec["brax_env_steps_per_s"]
-    args.out.mkdir(parents=True, exist_ok=True)
-    slug = rec["device"].lower().replace(" ", "-").replace("(", "").replace(")", "")
-    path = args.out / f"{slug}_{args.env}_{args.profile}_n{args.num_envs}.json"
     path.write_text(json.dumps(rec, indent=1))
     print(json.dumps(rec, indent=1))
 
