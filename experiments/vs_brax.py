@@ -157,7 +157,11 @@ def main() -> None:
     p.add_argument("--steps", type=float, default=5e6)
     p.add_argument("--episode-length", type=int, default=1000)
     p.add_argument("--eval-envs", type=int, default=128)
-    p.add_argument("--reset-pool", type=int, default=0)
+    p.add_argument("--reset-pool", type=int, default=0,
+                   help="this project's runs restart finished episodes from a pool of this "
+                   "many initial states (-1: num_envs of them, nothing sampled in the step, "
+                   "as Brax's auto-reset restarts each env from its own first state; 0: "
+                   "freshly sampled states)")
     p.add_argument("--iterations-per-call", type=int, default=10)
     p.add_argument("--models", default="brax,mlp,nervenet",
                    help="brax (its MLP) and this project's models, in that order")
@@ -165,11 +169,14 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
     steps = int(args.steps)
+    if args.reset_pool < 0:
+        args.reset_pool = args.num_envs
     shim = shim_brax()
     rec = {"device": device_name(), "env": args.env, "profile": args.profile,
            "num_envs": args.num_envs, "unroll_length": args.unroll_length,
            "num_minibatches": args.num_minibatches, "update_epochs": args.update_epochs,
            "env_steps": steps, "seed": args.seed, "eval_episodes": args.eval_envs,
+           "reset_pool": args.reset_pool,
            "brax_shim": shim, "jax": jax.__version__}
     try:
         import importlib.metadata as meta

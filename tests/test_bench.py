@@ -124,7 +124,7 @@ def test_rk4_loops_are_a_grid_axis_for_rk4_profiles_only(tmp_path, monkeypatch):
 
     raws, trains = [], []
 
-    def raw_stepping(env, profile, n, steps, mode, pool, rk4_loop):
+    def raw_stepping(env, profile, n, steps, mode, pool, rk4_loop, physics_impl="jax"):
         raws.append((profile, rk4_loop))
         return {"raw_env_steps_per_s": 50.0, "raw_compile_s": 1.0, "batch_mode": "vmap",
                 "reset_pool": pool}
@@ -145,6 +145,34 @@ def test_rk4_loops_are_a_grid_axis_for_rk4_profiles_only(tmp_path, monkeypatch):
     assert len(names) == 3 and sum("_rolled_faithful_" in n for n in names) == 1
     assert bench.BenchPlan.from_args(cli.build_parser().parse_args(
         ["bench", "--rk4-loop", "mjx,rolled"])).rk4_loop == ("mjx", "rolled")
+
+
+def test_physics_impls_are_a_grid_axis_timed_in_one_process(tmp_path, monkeypatch):
+    from nervenet_jax import cli, envs
+
+    raws, trains = [], []
+
+    def raw_stepping(env, profile, n, steps, mode, pool, rk4_loop, physics_impl="jax"):
+        raws.append(physics_impl)
+        return {"raw_env_steps_per_s": 50.0, "raw_compile_s": 1.0, "batch_mode": "vmap",
+                "reset_pool": pool}
+
+    def training(cfg, seeds, iterations_per_call=0):
+        trains.append(cfg.env.physics_impl)
+        return {"train_env_steps_per_s": 40.0, "compile_s": 2.0, "train_wall_s": 0.5}
+
+    monkeypatch.setattr(bench, "raw_stepping", raw_stepping)
+    monkeypatch.setattr(bench, "training", training)
+    monkeypatch.setattr(envs, "warp_installed", lambda: True)  # nothing is stepped here
+    plan = bench.BenchPlan.from_args(cli.build_parser().parse_args(
+        ["bench", "--envs", "SnakeThree", "--models", "mlp", "--num-envs", "2",
+         "--raw-steps", "1", "--physics-impls", "jax,warp"]))
+    recs = bench.run(plan, tmp_path)
+    assert raws == trains == ["jax", "warp"]
+    assert [r["physics_impl"] for r in recs] == ["jax", "warp"]
+    names = sorted(f.name for f in tmp_path.glob("*.json"))
+    assert [n.split("_", 1)[1] for n in names] == ["SnakeThree_mlp_fast_n2_s1.json",
+                                                    "SnakeThree_mlp_warp_fast_n2_s1.json"]
 
 
 def test_gnn_variants_get_their_own_file_names(tmp_path):

@@ -1,7 +1,7 @@
 """``envs.make(name, physics_impl="warp")``: MuJoCo Warp's kernels, called from the XLA
 program, step a single environment of each family as MJX's JAX implementation does (contact
 forces included). Run where warp-lang is installed (a GPU machine, or a CPU one: Warp compiles
-its kernels for the CPU too); batches of Warp environments are refused in one line."""
+its kernels for the CPU too), alone and in batches (one contact buffer for the batch)."""
 
 import jax
 import jax.numpy as jnp
@@ -52,9 +52,63 @@ def test_warp_steps_as_the_jax_implementation(name, profile):
 
 
 @needs_warp
-def test_a_batch_of_warp_environments_is_refused():
+def test_a_batch_of_warp_environments_steps_as_the_jax_batch():
+    """A batch under auto-reset with a reset pool, through episode ends: Warp's shared contact
+    buffer is laid out for the batch, and the rewards follow MJX's JAX batch."""
+    n, pool_size = 3, 2
+    out = {}
+    for impl in ("jax", "warp"):
+        env = envs.make("CentipedeFour", profile="fast", max_steps=3, physics_impl=impl)
+        batch = envs.Batched(envs.AutoReset(env))
+        states, pool = batch.begin(jax.random.PRNGKey(0), n, pool_size)
+        step = jax.jit(batch.step)
+        rewards = []
+        for i in range(5):
+            action = jnp.asarray(np.random.default_rng(i).uniform(-1, 1, (n, env.action_size)),
+                                 jnp.float32)
+            states = step(states, action, pool)
+            rewards.append(np.asarray(states.reward))
+        out[impl] = np.array(rewards), states
+    one_world = envs.make("CentipedeFour", profile="fast", physics_impl="warp")
+    per_world = one_world.blank_data(one_world.mjx_model)._impl.naconmax
+    assert out["warp"][1].data._impl.naconmax == n * per_world
+    assert out["warp"][1].data.qpos.shape[0] == n
+    np.testing.assert_array_equal(np.asarray(out["warp"][1].info["steps"]),
+                                  np.asarray(out["jax"][1].info["steps"]))  # 5 = 3 + 2: reset
+    np.testing.assert_allclose(out["warp"][0], out["jax"][0], atol=0.05)
+
+
+@needs_warp
+def test_training_under_warp_sizes_the_contact_buffer_for_the_vmapped_seeds():
+    from nervenet_jax import TrainConfig, factory
+    from nervenet_jax.driver import run_training
+
+    cfg = TrainConfig.from_flat(env="SnakeThree", model="mlp", physics_impl="warp",
+                                profile="fast", num_envs=4, unroll_length=4, num_minibatches=2,
+                                update_epochs=1, total_steps=32, seeds=(0, 1), reset_pool=3)
+    setup = factory.make_setup(cfg)
+    assert setup.envs[0].physics_impl == "warp" and setup.batcheds[0].runs == 2
+    res = run_training(cfg)
+    losses = [row["loss"] for seed in (0, 1) for row in res["rows"][seed]]
+    assert len(losses) == 4 and np.all(np.isfinite(losses)), losses
+    params = [jax.tree_util.tree_leaves(res["seeds"][s]["params"])[0] for s in (0, 1)]
+    assert not np.allclose(params[0], params[1])  # two seeds, two runs
+
+
+@needs_warp
+def test_warp_batches_refuse_map_and_randomisation():
     env = envs.make("SnakeThree", physics_impl="warp")
-    with pytest.raises(ValueError, match="contact buffers"):
-        envs.Batched(envs.AutoReset(env), "vmap")
+    with pytest.raises(ValueError, match="vmap"):
+        envs.Batched(envs.AutoReset(env), "map")
     with pytest.raises(ValueError, match="physics_impl 'jax'"):
         envs.make("SnakeThree", physics_impl="warp", randomize="mass=0.8:1.2")
+
+
+def test_the_config_refuses_warp_where_it_is_missing(monkeypatch):
+    from nervenet_jax import TrainConfig
+
+    with pytest.raises(ValueError, match="unknown env setting 'cuda'"):
+        TrainConfig.from_flat(physics_impl="cuda").validate()
+    monkeypatch.setattr(envs, "warp_installed", lambda: False)
+    with pytest.raises(ValueError, match="pip install 'nervenet-jax\\[warp\\]'"):
+        TrainConfig.from_flat(physics_impl="warp").validate()

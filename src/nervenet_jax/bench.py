@@ -31,6 +31,7 @@ class BenchPlan:
     envs: tuple[str, ...] = ("CentipedeSix",)
     models: tuple[str, ...] = ("nervenet",)
     profiles: tuple[str, ...] = ("fast",)
+    physics_impls: tuple[str, ...] = ("jax",)
     num_envs: tuple[int, ...] = (256,)
     seeds: tuple[int, ...] = (1,)
     unroll_length: int = 32
@@ -54,7 +55,7 @@ class BenchPlan:
     def from_args(cls, args: argparse.Namespace) -> BenchPlan:
         split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
         return cls(envs=split(args.envs), models=split(args.models),
-                   profiles=split(args.profiles),
+                   profiles=split(args.profiles), physics_impls=split(args.physics_impls),
                    num_envs=tuple(int(float(x)) for x in split(args.num_envs)),
                    seeds=tuple(int(x) for x in split(args.seeds)),
                    unroll_length=args.unroll_length, iterations=args.iterations,
@@ -74,6 +75,8 @@ def add_bench_flags(p: argparse.ArgumentParser) -> None:
                    "A+B+C: one program of several bodies (num_envs of each)")
     p.add_argument("--models", default="nervenet", help="comma-separated models")
     p.add_argument("--profiles", default="fast", help="comma-separated physics profiles")
+    p.add_argument("--physics-impls", default="jax", help="comma-separated MJX "
+                   "implementations: jax, warp (MuJoCo Warp; each timed in the same process)")
     p.add_argument("--num-envs", default="256", help="comma-separated batch sizes")
     p.add_argument("--seeds", default="1", help="comma-separated numbers of vmapped seeds")
     p.add_argument("--unroll-length", type=int, default=32)
@@ -148,12 +151,14 @@ def peak_memory() -> int | None:
 
 def raw_program(env_name: str, profile: str, num_envs: int, steps: int,
                 batch_mode: str = "auto", reset_pool: int = 0,
-                rk4_loop: str = PerfConfig.rk4_loop) -> tuple[Any, float, str]:
+                rk4_loop: str = PerfConfig.rk4_loop, physics_impl: str = "jax"
+                ) -> tuple[Any, float, str]:
     """The compiled raw-stepping loop (``fn(key) -> rewards``: ``steps`` env steps of
     ``num_envs`` envs under uniform random actions), its compile seconds and batching mode.
     ``env_name`` may name several bodies (``A+B``): ``num_envs`` of each, stepped one after
     another in the one loop, as a training program of those bodies steps them."""
-    made = [envs.make(n, profile=profile, rk4_loop=rk4_loop) for n in env_name.split("+")]
+    made = [envs.make(n, profile=profile, rk4_loop=rk4_loop, physics_impl=physics_impl)
+            for n in env_name.split("+")]
     batcheds = [envs.Batched(envs.AutoReset(e), batch_mode) for e in made]
 
     def run(key):
@@ -184,14 +189,15 @@ def raw_program(env_name: str, profile: str, num_envs: int, steps: int,
 
 def raw_stepping(env_name: str, profile: str, num_envs: int, steps: int,
                  batch_mode: str = "auto", reset_pool: int = 0,
-                 rk4_loop: str = PerfConfig.rk4_loop) -> dict[str, float]:
+                 rk4_loop: str = PerfConfig.rk4_loop, physics_impl: str = "jax"
+                 ) -> dict[str, float]:
     """Env steps/s under uniform random actions, and the compile time of the stepping loop.
 
     ``reset_pool`` > 0: episodes restart from a pool of initial states, as in training with
     ``TrainConfig.reset_pool``.
     """
     fn, compile_s, mode = raw_program(env_name, profile, num_envs, steps, batch_mode,
-                                      reset_pool, rk4_loop)
+                                      reset_pool, rk4_loop, physics_impl)
     jax.block_until_ready(fn(jax.random.PRNGKey(1)))  # warm
     t0 = time.perf_counter()
     jax.block_until_ready(fn(jax.random.PRNGKey(2)))
@@ -231,19 +237,20 @@ def run(plan: BenchPlan, out_dir: str | Path | None = RECORDS) -> list[dict]:
     """Every configuration of ``plan``; one JSON record each, written to ``out_dir``."""
     records = []
     device = device_name()
-    for env_name in plan.envs:
+    for env_name, impl in [(e, i) for e in plan.envs for i in plan.physics_impls]:
         for profile, rk4 in [(p, loop) for p in plan.profiles for loop in _rk4_loops(plan, p)]:
             for n in plan.num_envs:
                 if plan.raw_steps > 0:
                     raw = raw_stepping(env_name, profile, n, plan.raw_steps, plan.batch_mode,
-                                       plan.reset_pool, rk4 or PerfConfig.rk4_loop)
+                                       plan.reset_pool, rk4 or PerfConfig.rk4_loop, impl)
                 elif plan.skip_train:
                     raise ValueError("--skip-train with --raw-steps 0 measures nothing; give "
                                      "--raw-steps a positive number of env steps")
                 else:  # training only: large agents, whose every compile is minutes
                     raw = {"raw_env_steps_per_s": None, "reset_pool": plan.reset_pool}
-                if rk4:
+                if rk4 and impl == "jax":  # Warp steps RK4 by its own integrator
                     raw["rk4_loop"] = rk4
+                raw["physics_impl"] = impl
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
@@ -264,7 +271,8 @@ def run(plan: BenchPlan, out_dir: str | Path | None = RECORDS) -> list[dict]:
                         update_epochs=4, prop_steps=plan.prop_steps, message_passing=mp,
                         matmul_precision=prec, typed_matmul=plan.typed_matmul,
                         layout=plan.layout, weight_grad=wg, prop_loop=loop,
-                        reset_pool=plan.reset_pool, rk4_loop=rk4 or PerfConfig.rk4_loop)
+                        reset_pool=plan.reset_pool, rk4_loop=rk4 or PerfConfig.rk4_loop,
+                        physics_impl=impl)
                     tr = training(cfg, s, plan.iterations_per_call)
                     walls[(v, s, d)] = tr["train_wall_s"]
                     speeds[(v, s, d)] = tr["train_env_steps_per_s"]
@@ -346,6 +354,8 @@ def variant(record: dict) -> str:
         parts.append("rolled")
     if record.get("iterations_per_call"):  # the CLI's calls, not make_train's one program
         parts.append(f"calls{record['iterations_per_call']}")
+    if record.get("physics_impl", "jax") != "jax":
+        parts.append(record["physics_impl"])
     if record.get("batch_mode") == "map":  # envs one at a time (deep bodies on CPU)
         parts.append("map")
     if record.get("devices", 1) > 1:

@@ -63,6 +63,9 @@ class EnvConfig:
     profile: str = dataclasses.field(default="faithful", metadata=_doc(
         "physics: faithful (RK4, MuJoCo's default solver) or fast (Euler, 4/8 iterations)"))
     max_episode_steps: int = dataclasses.field(default=1000, metadata=_doc("episode limit"))
+    physics_impl: str = dataclasses.field(default="jax", metadata=_doc(
+        "MJX's implementation: jax (XLA) or warp (MuJoCo Warp's kernels; pip install "
+        "'nervenet-jax[warp]', fast on an NVIDIA GPU)"))
     task: str = dataclasses.field(default="", metadata=_doc(
         "options of the generic task of an --xml body, e.g. healthy_z=0.2:1.0,max_tilt=0.8,"
         "healthy_reward=1 (envs.TASK_OPTIONS)"))
@@ -97,6 +100,13 @@ class EnvConfig:
         if len(set(self.names)) != len(self.names):
             raise ValueError(f"--env names a body twice ({self.name}); name each once")
         _one_of("env", "profile", self.profile, envs.PROFILES)
+        _one_of("env", "physics_impl", self.physics_impl, envs.PHYSICS_IMPLS)
+        if self.physics_impl == "warp" and not envs.warp_installed():
+            raise ValueError("--physics-impl warp needs MuJoCo Warp: pip install "
+                             "'nervenet-jax[warp]' (warp-lang)")
+        if self.physics_impl == "warp" and self.randomize:
+            raise ValueError("--randomize scales the physics inside the program, which "
+                             "--physics-impl warp does not; use --physics-impl jax")
         _positive(self, "max_episode_steps")
         envs.parse_randomize(self.randomize)
 

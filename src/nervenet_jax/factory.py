@@ -78,10 +78,13 @@ def make_setup(config: TrainConfig) -> Setup:
     e = config.env
     made = tuple(envs.make(n, profile=e.profile, max_steps=e.max_episode_steps,
                            rk4_loop=config.perf.rk4_loop, randomize=e.randomize,
+                           physics_impl=e.physics_impl,
                            task=e.task if envs.is_mjcf_path(n) else "")
                  for n in e.names)
     graphs = tuple(env.graph if config.network.model != "treenet"
                    else agent_graph(env.name, "treenet") for env in made)
     padded = padded_graph(config, graphs)
-    batcheds = tuple(envs.Batched(envs.AutoReset(env), config.perf.batch_mode) for env in made)
+    # vmapped seeds step in one Warp call: its shared contact buffer is sized for all of them
+    batcheds = tuple(envs.Batched(envs.AutoReset(env), config.perf.batch_mode,
+                                  runs=len(config.run.seeds)) for env in made)
     return Setup(config, made, graphs, padded, network(config, padded), batcheds)

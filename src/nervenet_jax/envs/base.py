@@ -128,10 +128,50 @@ def put_physics(model: mujoco.MjModel, impl: str, contact_forces: bool,
     (its option ``run_rne_postconstraint``) and MJX's JAX step leaves to
     ``mjx.rne_postconstraint`` (``MjxEnv._post_step``)."""
     mx = mjx.put_model(model, impl=impl, device=device)
-    if impl == "warp" and contact_forces:
-        mx = mx.replace(opt=mx.opt.replace(
-            _impl=mx.opt._impl.replace(run_rne_postconstraint=True)))
-    return mx
+    if impl != "warp":
+        return mx
+    import mujoco.mjx.third_party.mujoco_warp as mjw
+
+    # the profiles cap the solver's iterations on purpose: Warp's printed warning for reaching
+    # the cap is dropped (its contact and constraint overflow warnings stay)
+    overflow = mjw.OverflowType
+    quiet = int(mx.opt._impl.warn_overflow) & ~int(overflow.ITERATIONS | overflow.LS_ITERATIONS)
+    return mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(
+        warn_overflow=quiet,
+        run_rne_postconstraint=bool(mx.opt._impl.run_rne_postconstraint) or contact_forces)))
+
+
+def merge_data(done: jax.Array, new: mjx.Data, old: mjx.Data) -> mjx.Data:
+    """``new`` where ``done`` (per environment, leading axes), else ``old``. Under Warp the
+    batch's shared contact buffers (scratch that every step rewrites) stay ``old``'s."""
+    if old.impl == mjx.Impl.WARP:
+        merge = lambda d, n, o: o.where(d, n)  # noqa: E731
+        for _ in range(done.ndim):
+            merge = jax.vmap(merge)
+        return merge(done, new, old)
+
+    def pick(n: jax.Array, o: jax.Array) -> jax.Array:
+        return jnp.where(jnp.reshape(done, done.shape + (1,) * (o.ndim - done.ndim)), n, o)
+
+    return jax.tree_util.tree_map(pick, new, old)
+
+
+def take_data(data: mjx.Data, index: jax.Array, like: mjx.Data | None = None) -> mjx.Data:
+    """Entries ``index`` of a batch of ``mjx.Data``. Under Warp the shared contact buffers
+    are not indexed: ``like``'s (a batch of the new size) are taken, or ``data``'s."""
+    if data.impl != mjx.Impl.WARP:
+        return jax.tree_util.tree_map(lambda x: x[index], data)
+    taken = data[index]
+    if like is None:
+        return taken
+    from mujoco.mjx.warp import types as warp_types
+
+    # the shared buffers' sizes are static fields: build on ``like``'s tree, not ``taken``'s
+    own = {jax.tree_util.keystr(p): x for p, x in jax.tree_util.tree_flatten_with_path(taken)[0]}
+    paths, treedef = jax.tree_util.tree_flatten_with_path(like)
+    return treedef.unflatten([
+        x if mjx.tree_path_to_attr_str(p) in warp_types.DATA_NON_VMAP
+        else own[jax.tree_util.keystr(p)] for p, x in paths])
 
 
 def finite(*arrays: jax.Array) -> jax.Array:
@@ -156,12 +196,17 @@ class MjxEnv:
     randomize: Randomize | None = None
     # MJX's implementation (PHYSICS_IMPLS); Warp steps RK4 by its own integrator
     physics_impl: str = "jax"
+    # Warp only: how many environments one batch steps at once. Warp keeps one contact buffer
+    # for the whole batch, sized here (``Batched`` sets it); JAX's step ignores it.
+    warp_worlds: int = 1
 
     def __post_init__(self) -> None:
         if self.rk4_loop not in RK4_LOOPS:
             raise ValueError(f"unknown rk4_loop {self.rk4_loop!r}; choose one of {RK4_LOOPS}")
         check_physics_impl(self.physics_impl)
         warp = self.physics_impl == "warp"
+        if self.warp_worlds < 1:
+            raise ValueError(f"warp_worlds must be >= 1, got {self.warp_worlds}")
         if warp and self.randomize is not None:
             raise ValueError("randomize scales the MJX model inside the program, which "
                              "physics_impl 'warp' does not batch; use physics_impl 'jax'")
@@ -245,7 +290,7 @@ class MjxEnv:
         ok = finite(data.qpos, data.qvel, data.qacc)
         # A non-finite state is replaced by the previous one (so NaN never spreads) and ends
         # the episode; auto-reset then starts a new one.
-        data = jax.tree_util.tree_map(lambda new, old: jnp.where(ok, new, old), data, state.data)
+        data = merge_data(~ok, state.data, data)
         x_after = self._x_progress(data)
         reward, parts = self._reward(data, action, x_before, x_after)
         terminated = jnp.logical_or(~ok, self._terminated(data))
@@ -269,7 +314,9 @@ class MjxEnv:
     def blank_data(self, model: mjx.Model) -> mjx.Data:
         """A fresh ``mjx.Data`` for ``model`` (Warp's is laid out from the C model)."""
         if self.physics_impl == "warp":
-            return mjx.make_data(self.mj_model, impl="warp")
+            per_world = mjx.make_data(self.mj_model, impl="warp")._impl.naconmax
+            return mjx.make_data(self.mj_model, impl="warp",
+                                 naconmax=int(per_world) * self.warp_worlds)
         return mjx.make_data(model, impl="jax")
 
     def sample_initial(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:

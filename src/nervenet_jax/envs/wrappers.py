@@ -9,7 +9,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from nervenet_jax.envs.base import MjxEnv, State
+from nervenet_jax.envs.base import MjxEnv, State, merge_data, take_data
 
 BATCH_MODES = ("auto", "vmap", "map")
 # On CPU, vmap over MJX's level-by-level body-tree scans slows down with the tree's depth and
@@ -90,14 +90,17 @@ class AutoReset:
                                       stepped.info["episode_return"])
         info["episode_length"] = pick(jnp.zeros_like(stepped.info["episode_length"]),
                                       stepped.info["episode_length"])
-        data = jax.tree_util.tree_map(pick, fresh.data, stepped.data)
+        data = merge_data(done, fresh.data, stepped.data)
         return stepped.replace(data=data, obs=pick(fresh.obs, stepped.obs), info=info)
 
 
-def _from_pool(pool: State, keys: jax.Array) -> State:
-    """One entry of ``pool`` per key, each picked uniformly at random."""
+def _from_pool(pool: State, keys: jax.Array, like: Any = None) -> State:
+    """One entry of ``pool`` per key, each picked uniformly at random. Under Warp the
+    batch's shared contact buffers come from ``like`` (``mjx.Data`` of a batch of
+    ``len(keys)``), if given."""
     index = jax.vmap(lambda k: jax.random.randint(k, (), 0, pool.reward.shape[0]))(keys)
-    return jax.tree_util.tree_map(lambda x: x[index], pool)
+    rest = jax.tree_util.tree_map(lambda x: x[index], pool.replace(data=None))
+    return rest.replace(data=take_data(pool.data, index, like))
 
 
 def _redraw(env: MjxEnv, states: State, keys: jax.Array) -> State:
@@ -147,29 +150,58 @@ class Batched:
 
     env: MjxEnv | AutoReset
     mode: str = "auto"
+    # how many such batches one outer vmap steps together (vmapped seeds): MuJoCo Warp's
+    # contact buffer, shared by everything a step batches, is sized for runs x batch
+    runs: int = 1
 
     def __post_init__(self) -> None:
-        base = self.env.env if isinstance(self.env, AutoReset) else self.env
-        if base.physics_impl != "jax":
-            raise ValueError(f"{base.name}: a batch of {base.physics_impl} environments is not "
-                             "a stack of single ones (MuJoCo Warp shares its contact buffers "
-                             "across the batch); batch environments of physics_impl='jax'")
-        object.__setattr__(self, "mode", resolve_batch_mode(base, self.mode))
+        if self.runs < 1:
+            raise ValueError(f"runs must be >= 1, got {self.runs}")
+        base = self._base()
+        if base.physics_impl == "warp" and self.mode == "map":
+            raise ValueError(f"{base.name}: MuJoCo Warp steps a batch in one call (vmap); "
+                             "batch_mode 'map' needs physics_impl 'jax'")
+        mode = "vmap" if base.physics_impl == "warp" else resolve_batch_mode(base, self.mode)
+        object.__setattr__(self, "mode", mode)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.env, name)
 
+    def _base(self) -> MjxEnv:
+        return self.env.env if isinstance(self.env, AutoReset) else self.env
+
+    def _for(self, n: int) -> MjxEnv | AutoReset:
+        """The wrapped env laid out for a batch of ``n``: under Warp, whose contact buffer
+        is shared by the batch, sized for ``n`` x ``runs`` environments; otherwise the env
+        itself."""
+        base = self._base()
+        if base.physics_impl != "warp" or base.warp_worlds == n * self.runs:
+            return self.env
+        sized = dataclasses.replace(base, warp_worlds=n * self.runs)
+        return AutoReset(sized) if isinstance(self.env, AutoReset) else sized
+
+    def _blank(self, n: int) -> Any:
+        """Under Warp, an ``mjx.Data`` whose shared buffers fit a batch of ``n`` (else
+        None)."""
+        if self._base().physics_impl != "warp":
+            return None
+        sized = self._for(n)
+        sized = sized.env if isinstance(sized, AutoReset) else sized
+        return sized.blank_data(sized.mjx_model)
+
     def reset(self, keys: jax.Array) -> State:
-        return _batch(self.env.reset, self.mode)(keys)
+        return _batch(self._for(keys.shape[0]).reset, self.mode)(keys)
 
     def reset_pool(self, keys: jax.Array) -> State:
         """``len(keys)`` fresh initial states of the wrapped env (a pool to restart from)."""
-        return _batch(self._auto().env.reset, self.mode)(keys)
+        self._auto()
+        return _batch(self._for(keys.shape[0]).env.reset, self.mode)(keys)
 
     def start_from(self, pool: State, keys: jax.Array) -> State:
         """Auto-reset states, one per key, each starting at a random entry of ``pool``."""
         base = self._auto().env
-        return jax.vmap(AutoReset.start)(_redraw(base, _from_pool(pool, keys), keys), keys)
+        picked = _from_pool(pool, keys, self._blank(keys.shape[0]))
+        return jax.vmap(AutoReset.start)(_redraw(base, picked, keys), keys)
 
     def begin(self, key: jax.Array, num_envs: int, pool_size: int = 0
               ) -> tuple[State, State | None]:
@@ -194,14 +226,14 @@ class Batched:
             if pool is not None:
                 raise ValueError("a reset pool needs a Batched(AutoReset(env))")
             return _batch(self.env.step, self.mode)(states, actions)
-        auto = self.env
+        auto = self._for(actions.shape[0])
         stepped = _batch(auto._step_no_reset, self.mode)(states, actions)
 
         def reset_all() -> State:
             keys = stepped.info["reset_key"]
             if pool is None:
                 return _batch(auto.env.reset, self.mode)(keys)
-            return _redraw(auto.env, _from_pool(pool, keys), keys)
+            return _redraw(auto.env, _from_pool(pool, keys, stepped.data), keys)
 
         fresh = jax.lax.cond(jnp.any(stepped.done), reset_all, lambda: _inner(stepped))
         return AutoReset._merge(stepped, fresh)
