@@ -332,3 +332,21 @@ def test_interpret_finds_the_period_and_phases_of_a_synthetic_gait():
                enumerate(res["phase_vs_front_leg"]))
     assert res["between_leg_variance"]["left"] < 0.01  # every leg on one circle
     assert sum(res["explained_variance"]["left"]) > 0.95
+
+
+def test_time_to_walk_recipes_build_valid_configs_and_overrides_parse():
+    from nervenet_jax import TrainConfig
+
+    ttw = _script("time_to_walk")
+    for name, flags in ttw.RECIPES.items():
+        cfg = TrainConfig.from_flat(**flags)
+        cfg.validate()
+        assert len(cfg.run.seeds) == 3, name  # the protocol: a mean over 3 seeds
+    assert ttw.parse_set(["total_steps=6e6", "num_envs=1024", "seeds=0,1", "lr_schedule=linear",
+                          "learning_rate=3e-4"]) == {
+        "total_steps": 6_000_000, "num_envs": 1024, "seeds": (0, 1), "lr_schedule": "linear",
+        "learning_rate": 3e-4}
+    with pytest.raises(SystemExit, match="name=value"):
+        ttw.parse_set(["total_steps"])
+    with pytest.raises(SystemExit, match="unknown recipe"):
+        ttw.run("no-such-recipe", {}, 1, 2500.0, Path("unused"))
