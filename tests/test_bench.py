@@ -163,7 +163,7 @@ def test_physics_impls_are_a_grid_axis_timed_in_one_process(tmp_path, monkeypatc
 
     monkeypatch.setattr(bench, "raw_stepping", raw_stepping)
     monkeypatch.setattr(bench, "training", training)
-    monkeypatch.setattr(envs, "warp_installed", lambda: True)  # nothing is stepped here
+    monkeypatch.setattr(envs.base, "warp_installed", lambda: True)  # nothing is stepped here
     plan = bench.BenchPlan.from_args(cli.build_parser().parse_args(
         ["bench", "--envs", "SnakeThree", "--models", "mlp", "--num-envs", "2",
          "--raw-steps", "1", "--physics-impls", "jax,warp"]))

@@ -109,6 +109,6 @@ def test_the_config_refuses_warp_where_it_is_missing(monkeypatch):
 
     with pytest.raises(ValueError, match="unknown env setting 'cuda'"):
         TrainConfig.from_flat(physics_impl="cuda").validate()
-    monkeypatch.setattr(envs, "warp_installed", lambda: False)
+    monkeypatch.setattr(envs.base, "warp_installed", lambda: False)
     with pytest.raises(ValueError, match="pip install 'nervenet-jax\\[warp\\]'"):
         TrainConfig.from_flat(physics_impl="warp").validate()

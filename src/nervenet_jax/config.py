@@ -101,12 +101,7 @@ class EnvConfig:
             raise ValueError(f"--env names a body twice ({self.name}); name each once")
         _one_of("env", "profile", self.profile, envs.PROFILES)
         _one_of("env", "physics_impl", self.physics_impl, envs.PHYSICS_IMPLS)
-        if self.physics_impl == "warp" and not envs.warp_installed():
-            raise ValueError("--physics-impl warp needs MuJoCo Warp: pip install "
-                             "'nervenet-jax[warp]' (warp-lang)")
-        if self.physics_impl == "warp" and self.randomize:
-            raise ValueError("--randomize scales the physics inside the program, which "
-                             "--physics-impl warp does not; use --physics-impl jax")
+        envs.check_physics_impl(self.physics_impl)  # Warp installed where it is asked for
         _positive(self, "max_episode_steps")
         envs.parse_randomize(self.randomize)
 

@@ -118,7 +118,8 @@ def check_physics_impl(impl: str) -> None:
         raise ValueError(f"unknown physics implementation {impl!r}; choose one of "
                          f"{list(PHYSICS_IMPLS)}")
     if impl == "warp" and not warp_installed():
-        raise ValueError("physics_impl 'warp' needs MuJoCo Warp: pip install warp-lang")
+        raise ValueError("physics_impl 'warp' needs MuJoCo Warp: pip install "
+                         "'nervenet-jax[warp]' (warp-lang)")
 
 
 def put_physics(model: mujoco.MjModel, impl: str, contact_forces: bool,
