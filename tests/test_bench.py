@@ -21,7 +21,13 @@ def records(tmp_path_factory):
     plan = bench.BenchPlan(envs=("InvertedPendulum",), models=("mlp",), profiles=("fast",),
                            num_envs=(2,), seeds=(1, 2), unroll_length=4, iterations=1,
                            raw_steps=4, reset_pool=2)
-    return bench.run(plan, out), out
+    heard = []
+    recs = bench.run(plan, out, progress=lambda what, result: heard.append((what, result)))
+    # the raw-stepping number is heard before the training beside it, then each record
+    assert [w for w, _ in heard] == ["raw", "record", "record"]
+    assert heard[0][1]["raw_env_steps_per_s"] == recs[0]["raw_env_steps_per_s"]
+    assert [r for _, r in heard[1:]] == recs
+    return recs, out
 
 
 def test_one_record_per_configuration_written_as_json(records):

@@ -18,9 +18,20 @@ def test_an_unknown_implementation_is_refused():
         envs.make("SnakeThree", physics_impl="cuda")
 
 
+needs_gpu = pytest.mark.skipif(jax.default_backend() != "gpu",
+                               reason="the rest of the family x profile grid runs on a GPU")
+# one case per family on CPU (Warp's CPU kernels are slow); every family on both profiles on
+# a GPU
+STEP_CASES = [("CentipedeFour", "faithful"), ("SnakeThree", "faithful"), ("WalkerHopper", "fast"),
+              ("Ant", "fast")] + [
+    pytest.param(n, p, marks=needs_gpu)
+    for n, p in [("CentipedeFour", "fast"), ("CpCentipedeFour", "faithful"),
+                 ("CpCentipedeFour", "fast"), ("SnakeThree", "fast"),
+                 ("WalkerHopper", "faithful"), ("Ant", "faithful")]]
+
+
 @needs_warp
-@pytest.mark.parametrize("name,profile", [("CentipedeFour", "faithful"), ("SnakeThree", "faithful"),
-                                          ("WalkerHopper", "fast"), ("Ant", "fast")])
+@pytest.mark.parametrize("name,profile", STEP_CASES)
 def test_warp_steps_as_the_jax_implementation(name, profile):
     """From the same reset, three steps under the same random actions (before two solvers'
     contact answers part the trajectories): positions, rewards and observations (contact

@@ -13,6 +13,7 @@ import importlib.metadata
 import json
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -233,8 +234,13 @@ def training(config: TrainConfig, seeds: int, iterations_per_call: int = 0
     return rec
 
 
-def run(plan: BenchPlan, out_dir: str | Path | None = RECORDS) -> list[dict]:
-    """Every configuration of ``plan``; one JSON record each, written to ``out_dir``."""
+def run(plan: BenchPlan, out_dir: str | Path | None = RECORDS,
+        progress: Callable[[str, dict], None] | None = None) -> list[dict]:
+    """Every configuration of ``plan``; one JSON record each, written to ``out_dir``.
+
+    ``progress(what, result)`` hears each raw-stepping result (``"raw"``, with the env,
+    profile, batch and implementation) as soon as it is measured, before the training beside
+    it compiles, and each finished record (``"record"``)."""
     records = []
     device = device_name()
     for env_name, impl in [(e, i) for e in plan.envs for i in plan.physics_impls]:
@@ -251,6 +257,8 @@ def run(plan: BenchPlan, out_dir: str | Path | None = RECORDS) -> list[dict]:
                 if rk4 and impl == "jax":  # Warp steps RK4 by its own integrator
                     raw["rk4_loop"] = rk4
                 raw["physics_impl"] = impl
+                if progress is not None:
+                    progress("raw", {"env": env_name, "profile": profile, "num_envs": n, **raw})
                 models = () if plan.skip_train else plan.models
                 if not models:
                     records.append(_record(device, env_name, "none", profile, n, 0, raw, {}))
@@ -287,6 +295,8 @@ def run(plan: BenchPlan, out_dir: str | Path | None = RECORDS) -> list[dict]:
                             raw["raw_env_steps_per_s"]
                     records.append(_record(device, env_name, model, profile, n * d, s, raw, tr,
                                            cfg))
+                    if progress is not None:
+                        progress("record", records[-1])
                     if out_dir is not None:
                         _write(records[-1], out_dir)
                 if not models and out_dir is not None:

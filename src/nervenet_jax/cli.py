@@ -211,7 +211,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     if args.render:
         return _render_bench(args)
-    records = bench.run(bench.BenchPlan.from_args(args), out_dir=args.out)
+    def progress(what: str, result: dict) -> None:
+        print(f"bench {what}: {json.dumps(result)}", file=sys.stderr, flush=True)
+
+    records = bench.run(bench.BenchPlan.from_args(args), out_dir=args.out, progress=progress)
     for r in records:
         print(json.dumps(r))
     return 0
