@@ -6,8 +6,11 @@ A recipe is a set of training flags (``RECIPES``; ``--set name=value`` overrides
 flag names with underscores). The clock starts before the training program is built and
 stops when the last seed's final checkpoint is written, so ``wall_s`` holds the compile;
 then each seed plays ``--episodes`` episodes under ``faithful`` physics on C MuJoCo
-(evaluation seed 0, the protocol of every reward in ``docs/results.md``). The record
-(``benchmarks/results/time_to_walk/<device>_<recipe>.json``) holds ``recipe``, ``wall_s``,
+(evaluation seed 0, the protocol of every reward in ``docs/results.md``). The recipes leave
+``physics_impl`` at ``auto``: MuJoCo Warp where it is installed on a GPU (``pip install -e
+".[warp]"``), MJX's JAX step elsewhere. The record
+(``benchmarks/results/time_to_walk/<device>_<recipe>_<physics_impl>.json``) holds ``recipe``,
+``physics_impl``, ``wall_s``,
 ``compile_s``, ``eval_s``, ``reward_mean`` (over the seeds), ``seeds`` and each seed's reward,
 the device and the versions; ``--target`` (default 2,500) says whether the mean reached it.
 """
@@ -74,7 +77,7 @@ def run(recipe: str, overrides: dict, episodes: int, target: float, out_dir: Pat
     flags = {**RECIPES[recipe], **overrides}
     if isinstance(flags.get("seeds"), int):
         flags["seeds"] = (flags["seeds"],)
-    cfg = TrainConfig.from_flat(**flags)
+    cfg = TrainConfig.from_flat(**flags).resolved()  # physics_impl auto: warp on a GPU
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = run_training(cfg, out=tmp)
@@ -89,7 +92,7 @@ def run(recipe: str, overrides: dict, episodes: int, target: float, out_dir: Pat
     mean = float(np.mean(list(per_seed.values())))
     rec = {"recipe": recipe, "flags": {k: list(v) if isinstance(v, tuple) else v
                                        for k, v in flags.items()},
-           "device": device_name(), "wall_s": wall, "compile_s": res["compile_s"],
+           "physics_impl": cfg.env.physics_impl, "device": device_name(), "wall_s": wall, "compile_s": res["compile_s"],
            "eval_s": eval_s, "reward_mean": mean, "reward_per_seed": per_seed,
            "seeds": list(cfg.run.seeds), "episodes": episodes,
            "evaluation": "faithful physics, C MuJoCo, evaluation seed 0",
@@ -97,7 +100,7 @@ def run(recipe: str, overrides: dict, episodes: int, target: float, out_dir: Pat
            "target": target, "reached": mean >= target, "jax": jax.__version__,
            "mujoco_mjx": meta.version("mujoco-mjx")}
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{device_slug(rec['device'])}_{recipe}.json"
+    path = out_dir / f"{device_slug(rec['device'])}_{recipe}_{cfg.env.physics_impl}.json"
     path.write_text(json.dumps(rec, indent=1))
     print(f"{recipe}: {mean:.1f} over seeds {rec['seeds']} in {wall:.1f} s (compile "
           f"{res['compile_s']:.1f} s), evaluated in {eval_s:.1f} s -> {path}", file=sys.stderr)

@@ -211,8 +211,10 @@ def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_pat
         (folder / p.name).write_text(p.read_text())
     (folder / "zero_shot_table.json").write_text(json.dumps({"rows": []}))  # not a record
     raw = {"device": "NVIDIA H100 80GB HBM3", "env": "SnakeThree", "profile": "fast",
-           "num_envs": 4096, "raw_env_steps_per_s": 2.0e5, "batch_mode": "vmap"}
-    (folder / "env_raw.json").write_text(json.dumps(raw))
+           "num_envs": 4096, "raw_env_steps_per_s": 2.0e5, "batch_mode": "vmap",
+           "mujoco_mjx": "4.2.0"}
+    (folder / "mjx-4.2").mkdir()  # another MJX's records, in a subfolder
+    (folder / "mjx-4.2" / "env_raw.json").write_text(json.dumps(raw))
     assert len(bench_records_lib.bench_records(folder)) == 3
 
     series = bench_records_lib.throughput_series(bench_records_lib.bench_records(folder))
@@ -230,7 +232,8 @@ def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_pat
     assert plot.stat().st_size > 0 and "](pics/throughput.png)" in first
     assert first.startswith("# Benchmarks\n\nhand-written notes\n")
     assert first.count(bench_records_lib.RENDER_START) == 1 and "3 records." in first
-    (folder / "env_raw.json").unlink()
+    assert "| NVIDIA H100 80GB HBM3 | 4.2.0 | SnakeThree |" in first
+    (folder / "mjx-4.2" / "env_raw.json").unlink()
     assert cli.main(args) == 0
     second = doc.read_text()
     assert second.count(bench_records_lib.RENDER_START) == 1 and "2 records." in second

@@ -5,6 +5,7 @@ its kernels for the CPU too), alone and in batches (one contact buffer for the b
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -18,24 +19,53 @@ def test_an_unknown_implementation_is_refused():
         envs.make("SnakeThree", physics_impl="cuda")
 
 
-needs_gpu = pytest.mark.skipif(jax.default_backend() != "gpu",
-                               reason="the rest of the family x profile grid runs on a GPU")
-# one case per family on CPU (Warp's CPU kernels are slow); every family on both profiles on
-# a GPU
-STEP_CASES = [("CentipedeFour", "faithful"), ("SnakeThree", "faithful"), ("WalkerHopper", "fast"),
-              ("Ant", "fast")] + [
-    pytest.param(n, p, marks=needs_gpu)
-    for n, p in [("CentipedeFour", "fast"), ("CpCentipedeFour", "faithful"),
-                 ("CpCentipedeFour", "fast"), ("SnakeThree", "fast"),
-                 ("WalkerHopper", "faithful"), ("Ant", "faithful")]]
+FAMILIES = ("CentipedeFour", "CpCentipedeSix", "SnakeThree", "WalkerHopper", "Ant")
 
 
 @needs_warp
-@pytest.mark.parametrize("name,profile", STEP_CASES)
+@pytest.mark.parametrize("profile", ["faithful", "fast"])
+@pytest.mark.parametrize("name", FAMILIES)
+def test_warp_steps_as_c_mujoco(name, profile):
+    """Every family on both profiles: six env steps, each C MuJoCo's ``mj_step`` from Warp's
+    own state and control, agree to float32 round-off in positions, velocities and the
+    bodies' contact forces (``mj_rnePostConstraint``), the feet's contacts included.
+
+    Measured: positions within 4e-7, velocities within 3e-6 relative, contact forces within
+    4e-5 of the largest. Under ``fast`` (4 solver iterations) MJX's JAX solver parts from C
+    MuJoCo once the feet land (CentipedeFour's velocities 89% apart after three env steps);
+    Warp's does not, which is why this test holds Warp to C MuJoCo, not to the JAX step."""
+    env = envs.make(name, profile=profile, physics_impl="warp")
+    m = env.mj_model
+    state, step = jax.jit(env.reset)(jax.random.PRNGKey(3)), jax.jit(env.step)
+    rng = np.random.default_rng(0)
+    contacts = 0
+    for _ in range(6):
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:] = np.asarray(state.data.qpos), np.asarray(state.data.qvel)
+        state = step(state, jnp.asarray(rng.uniform(-1, 1, env.action_size), jnp.float32))
+        d.ctrl[:] = np.asarray(state.data.ctrl)
+        for _ in range(env.frame_skip):
+            mujoco.mj_step(m, d)
+        mujoco.mj_rnePostConstraint(m, d)
+        contacts += d.ncon
+        np.testing.assert_allclose(np.asarray(state.data.qpos), d.qpos, atol=1e-5)
+        qvel = np.asarray(state.data.qvel)
+        assert np.linalg.norm(qvel - d.qvel) <= 1e-4 * max(np.linalg.norm(d.qvel), 1.0)
+        if env.reads_contact_forces:
+            cfrc = np.asarray(state.data._impl.cfrc_ext)
+            assert np.abs(cfrc - d.cfrc_ext).max() <= 2e-4 * max(np.abs(d.cfrc_ext).max(), 1.0)
+    if "Centipede" in name:
+        assert contacts > 0  # the feet landed within the six steps
+
+
+@needs_warp
+@pytest.mark.parametrize("name,profile", [("CentipedeFour", "faithful"), ("SnakeThree", "faithful"),
+                                          ("WalkerHopper", "fast"), ("Ant", "fast")])
 def test_warp_steps_as_the_jax_implementation(name, profile):
     """From the same reset, three steps under the same random actions (before two solvers'
     contact answers part the trajectories): positions, rewards and observations (contact
-    forces among them) agree with MJX's JAX step."""
+    forces among them) agree with MJX's JAX step, so the tasks read Warp's data as they read
+    the JAX step's."""
     jx = envs.make(name, profile=profile)
     wp = envs.make(name, profile=profile, physics_impl="warp")
     assert wp.mjx_model.impl.value == "warp"
@@ -123,3 +153,26 @@ def test_the_config_refuses_warp_where_it_is_missing(monkeypatch):
     monkeypatch.setattr(envs.base, "warp_installed", lambda: False)
     with pytest.raises(ValueError, match="pip install 'nervenet-jax\\[warp\\]'"):
         TrainConfig.from_flat(physics_impl="warp").validate()
+
+
+def test_auto_picks_warp_on_a_gpu_where_it_is_installed(monkeypatch):
+    """``physics_impl`` ``auto`` (the default): MuJoCo Warp on a GPU with warp-lang, MJX's JAX
+    step on a CPU, without Warp, or under randomisation; a config resolves it before a run
+    records it."""
+    from nervenet_jax import TrainConfig, factory
+
+    assert TrainConfig().env.physics_impl == "auto"
+    assert envs.pick_physics_impl("warp") == "warp" and envs.pick_physics_impl("jax") == "jax"
+    monkeypatch.setattr(envs.base, "warp_installed", lambda: True)
+    monkeypatch.setattr(envs.base.jax, "default_backend", lambda: "cpu")
+    assert envs.pick_physics_impl("auto") == "jax"
+    monkeypatch.setattr(envs.base.jax, "default_backend", lambda: "gpu")
+    assert envs.pick_physics_impl("auto") == "warp"
+    assert envs.pick_physics_impl("auto", randomize="mass=0.8:1.2") == "jax"
+    cfg = TrainConfig.from_flat(env="SnakeThree")
+    assert cfg.resolved().env.physics_impl == "warp"
+    assert cfg.replace(physics_impl="jax").resolved().env.physics_impl == "jax"
+    monkeypatch.setattr(envs.base, "warp_installed", lambda: False)
+    assert envs.pick_physics_impl("auto") == "jax"
+    setup = factory.make_setup(cfg.replace(num_envs=2))  # where Warp is missing: the JAX step
+    assert setup.envs[0].physics_impl == "jax"

@@ -24,7 +24,9 @@ start=$(date +%s)
 [ -f /tmp/wp/part.aa ] || { echo "no /tmp/wp/part.aa: run STAGE=1 first, on this machine"; exit 2; }
 source experiments/device/setup.sh
 if [ "$STAGE" = 2 ]; then
-    bash .warp2/warp-install.sh || exit
+    mkdir -p /tmp/wp/w/warp/bin  # the slim zip holds no entry for the emptied folder
+    sed 's#^cp /tmp/wp/warp.so#mkdir -p /tmp/wp/w/warp/bin; cp /tmp/wp/warp.so#' .warp2/warp-install.sh > /tmp/wp/install.sh
+    bash /tmp/wp/install.sh || exit
     timeout -s KILL "${TEST_S:-240}" python3 -m pytest -v -p no:cacheprovider tests/test_warp.py \
         2>&1 | grep -E "PASS|FAIL|SKIP|ERROR|Error|assert|passed|failed" | tee "$OUT/test_warp.log"
 fi

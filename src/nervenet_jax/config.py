@@ -63,9 +63,10 @@ class EnvConfig:
     profile: str = dataclasses.field(default="faithful", metadata=_doc(
         "physics: faithful (RK4, MuJoCo's default solver) or fast (Euler, 4/8 iterations)"))
     max_episode_steps: int = dataclasses.field(default=1000, metadata=_doc("episode limit"))
-    physics_impl: str = dataclasses.field(default="jax", metadata=_doc(
-        "MJX's implementation: jax (XLA) or warp (MuJoCo Warp's kernels; pip install "
-        "'nervenet-jax[warp]', fast on an NVIDIA GPU)"))
+    physics_impl: str = dataclasses.field(default="auto", metadata=_doc(
+        "MJX's implementation: jax (XLA), warp (MuJoCo Warp's kernels; pip install "
+        "'nervenet-jax[warp]', fast on an NVIDIA GPU) or auto (warp where it is installed "
+        "and JAX runs on a GPU, else jax; a run records the one it used)"))
     task: str = dataclasses.field(default="", metadata=_doc(
         "options of the generic task of an --xml body, e.g. healthy_z=0.2:1.0,max_tilt=0.8,"
         "healthy_reward=1 (envs.TASK_OPTIONS)"))
@@ -100,8 +101,9 @@ class EnvConfig:
         if len(set(self.names)) != len(self.names):
             raise ValueError(f"--env names a body twice ({self.name}); name each once")
         _one_of("env", "profile", self.profile, envs.PROFILES)
-        _one_of("env", "physics_impl", self.physics_impl, envs.PHYSICS_IMPLS)
-        envs.check_physics_impl(self.physics_impl)  # Warp installed where it is asked for
+        _one_of("env", "physics_impl", self.physics_impl, ("auto", *envs.PHYSICS_IMPLS))
+        if self.physics_impl != "auto":
+            envs.check_physics_impl(self.physics_impl)  # Warp installed where it is asked for
         _positive(self, "max_episode_steps")
         envs.parse_randomize(self.randomize)
 
@@ -318,6 +320,12 @@ class TrainConfig:
             changes.setdefault(block, {})[f.name] = _coerce(BLOCKS[block], f.name, value)
         return dataclasses.replace(self, **{b: dataclasses.replace(getattr(self, b), **c)
                                             for b, c in changes.items()})
+
+    def resolved(self) -> TrainConfig:
+        """This config with ``physics_impl`` ``auto`` replaced by the implementation it picks
+        here (``envs.pick_physics_impl``): what a run records and builds."""
+        impl = envs.pick_physics_impl(self.env.physics_impl, self.env.randomize)
+        return self if impl == self.env.physics_impl else self.replace(physics_impl=impl)
 
     def flat(self) -> dict[str, Any]:
         """Flag name -> value of every setting."""

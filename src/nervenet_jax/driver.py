@@ -296,6 +296,7 @@ def run_training(config: TrainConfig, out: str | Path | None = None,
     only the first writes ``out``.
     """
     config.validate()
+    config = config.resolved()  # the run records the physics implementation it steps with
     if jax.process_index() != 0:
         out = None
     seeds = list(config.run.seeds)

@@ -73,8 +73,10 @@ class Setup:
 
 
 def make_setup(config: TrainConfig) -> Setup:
-    """Validate ``config``; build its MJX envs, graphs and network."""
+    """Validate ``config``; build its MJX envs, graphs and network (``physics_impl`` ``auto``
+    resolved here, ``TrainConfig.resolved``)."""
     config.validate()
+    config = config.resolved()
     e = config.env
     made = tuple(envs.make(n, profile=e.profile, max_steps=e.max_episode_steps,
                            rk4_loop=config.perf.rk4_loop, randomize=e.randomize,

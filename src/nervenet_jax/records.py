@@ -13,7 +13,8 @@ from nervenet_jax.bench import variant
 
 
 def load_records(folder: str | Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted(Path(folder).glob("*.json"))]
+    """The JSON files of ``folder`` and its subfolders (``mjx-4.2/``: another MJX's records)."""
+    return [json.loads(p.read_text()) for p in sorted(Path(folder).rglob("*.json"))]
 
 
 def is_record(obj: Any) -> bool:
@@ -28,7 +29,8 @@ def bench_records(folder: str | Path) -> list[dict]:
     Other JSON files there (run summaries, zero-shot tables) are skipped.
     """
     recs = [r for r in load_records(folder) if is_record(r)]
-    return sorted(recs, key=lambda r: (r["device"], r["env"], r.get("model", ""),
+    return sorted(recs, key=lambda r: (r["device"], r.get("mujoco_mjx") or "", r["env"],
+                                       r.get("model", ""),
                                        variant(r), r.get("profile", ""), r["num_envs"],
                                        r.get("seeds", 0)))
 
@@ -41,6 +43,7 @@ def series_label(record: dict, metric: str) -> str:
     whatever its size (its size follows the batch).
     """
     pool = ", reset pool" if record.get("reset_pool") else ""
+    pool += f", MJX {record['mujoco_mjx']}" if record.get("mujoco_mjx") else ""
     if metric == "raw_env_steps_per_s":
         return (f"{record['device']}, {record['env']}, raw stepping, "
                 f"{record.get('profile', '?')}, {record.get('batch_mode', '?')}{pool}")
@@ -88,8 +91,8 @@ def render_doc(doc: str, records: Sequence[dict], plot: str | None = None) -> st
 
 def render(records: Sequence[dict]) -> str:
     """A markdown table of records (one row each)."""
-    cols = ["device", "env", "model", "variant", "profile", "batch_mode", "num_envs", "seeds",
-            "raw_env_steps_per_s",
+    cols = ["device", "mujoco_mjx", "env", "model", "variant", "profile", "batch_mode",
+            "num_envs", "seeds", "raw_env_steps_per_s",
             "train_env_steps_per_s", "train_over_raw", "wall_ratio_vs_one_seed", "compile_s",
             "peak_memory_bytes", "note"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]

@@ -19,6 +19,7 @@ from nervenet_jax.envs.base import (
     State,
     apply_profile,
     check_physics_impl,
+    pick_physics_impl,
     warp_installed,
 )
 from nervenet_jax.envs.centipede import Centipede
@@ -45,7 +46,7 @@ __all__ = ["DEFAULT_RK4_LOOP", "METRIC_KEYS", "PHYSICS_IMPLS", "PROFILES", "RK4_
            "PhysicsProfile", "Randomize", "Snake", "State", "Walker", "agent_graph", "check_mjcf",
            "check_physics_impl", "family", "file_sha256", "from_mjcf", "host", "is_mjcf_path",
            "make", "names", "obs_spec", "parse_randomize", "parse_task", "perturb_model",
-           "resolve_batch_mode", "warp_installed"]
+           "pick_physics_impl", "resolve_batch_mode", "warp_installed"]
 
 _WORD_TO_NUMBER = {w: n for n, w in assets.NUMBER_WORDS.items()}
 

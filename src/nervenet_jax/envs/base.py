@@ -112,6 +112,18 @@ def warp_installed() -> bool:
     return bool(getattr(mjx_warp, "WARP_INSTALLED", False))
 
 
+def pick_physics_impl(impl: str, randomize: str = "") -> str:
+    """``impl``, or for ``"auto"`` the implementation that steps fastest here: MuJoCo Warp
+    where it is installed and JAX runs on a GPU (CentipedeSix at 4096 envs on one H200: 6.7x
+    the JAX step's raw speed under ``fast``, 45x under ``faithful``, docs/benchmarks.md) and
+    no randomisation is asked for (Warp batches one model); MJX's JAX implementation
+    elsewhere (on a CPU Warp's kernels are about 200x slower)."""
+    if impl != "auto":
+        return impl
+    fast_here = jax.default_backend() == "gpu" and warp_installed()
+    return "warp" if fast_here and not randomize else "jax"
+
+
 def check_physics_impl(impl: str) -> None:
     """``ValueError`` in one line for an unknown implementation or a missing Warp."""
     if impl not in PHYSICS_IMPLS:
