@@ -92,7 +92,8 @@ def run(recipe: str, overrides: dict, episodes: int, target: float, out_dir: Pat
     mean = float(np.mean(list(per_seed.values())))
     rec = {"recipe": recipe, "flags": {k: list(v) if isinstance(v, tuple) else v
                                        for k, v in flags.items()},
-           "physics_impl": cfg.env.physics_impl, "device": device_name(), "wall_s": wall, "compile_s": res["compile_s"],
+           "physics_impl": cfg.env.physics_impl, "device": device_name(), "wall_s": wall,
+           "compile_s": res["compile_s"],
            "eval_s": eval_s, "reward_mean": mean, "reward_per_seed": per_seed,
            "seeds": list(cfg.run.seeds), "episodes": episodes,
            "evaluation": "faithful physics, C MuJoCo, evaluation seed 0",

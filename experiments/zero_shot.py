@@ -27,6 +27,7 @@ import sys
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from nervenet_jax import checkpoint, evaluate
@@ -89,8 +90,9 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
     """Mean over seeds of one table cell; each seed's evaluation is cached by key.
 
     A cached evaluation is reused only for the same checkpoint file (its ``fingerprint``);
-    ``refresh`` also re-evaluates cells cached before fingerprints were recorded; ``save(key)``
-    is called after each new evaluation. With
+    ``refresh`` also re-evaluates cells measured under another MuJoCo than this one (or before
+    cells recorded theirs: C MuJoCo's contact solver changes between releases, and so do the
+    rewards); ``save(key)`` is called after each new evaluation. With
     ``evaluate_missing=False`` a cell not (validly) cached for every seed is None.
     """
     if column == "Random":
@@ -106,10 +108,11 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
         key = f"{column}|{source}|{target}|{label}|{episodes}"
         sha = None if path is None else fingerprint(path)
         hit = cache.get(key)
-        # stale: measured on another file, or (with refresh) before fingerprints were kept
+        # stale: measured on another file, or (with refresh) under another MuJoCo
         cached_sha = None if hit is None else hit.get("checkpoint_sha1")
-        stale = sha is not None and hit is not None and (
-            cached_sha != sha if cached_sha is not None else refresh)
+        stale = hit is not None and (
+            (sha is not None and cached_sha is not None and cached_sha != sha)
+            or (refresh and hit.get("mujoco") != mujoco.__version__))
         if (hit is None or stale) and not evaluate_missing:
             return None
         if hit is None or stale:
@@ -121,7 +124,7 @@ def evaluate_cell(column: str, source: str, target: str, root: Path, episodes: i
                                              SOURCES_OF[column][1], "faithful")
             res = evaluate.evaluate(policy, episodes, seed=0)
             res.update(eval_s=time.perf_counter() - t0, checkpoint=str(path) if path else None,
-                       checkpoint_sha1=sha)
+                       checkpoint_sha1=sha, mujoco=mujoco.__version__)
             cache[key] = res
             save(key)
             print(f"{column:8s} {source} -> {target} ({label}): "
@@ -234,8 +237,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--pretrained", action="store_true",
                    help="the pre-training table instead: each model on its own source agent")
     p.add_argument("--refresh", action="store_true",
-                   help="re-evaluate the selected cells even where a cached result predates "
-                   "checkpoint fingerprints (changed checkpoints are re-evaluated anyway)")
+                   help="re-evaluate the selected cells measured under another MuJoCo version "
+                   "(or before cells recorded it); changed checkpoints are re-evaluated anyway")
     args = p.parse_args(argv)
     record = Path(args.record or f"benchmarks/results/zero_shot_{args.family}.json")
     cache = json.loads(record.read_text())["cells"] if record.exists() else {}

@@ -188,13 +188,18 @@ def test_zero_shot_cache_follows_the_checkpoint_file(tmp_path, monkeypatch):
     ck.write_bytes(b"retrained")
     assert cell() == 2.0 and len(calls) == 2  # a changed checkpoint is evaluated again
     (entry,) = cache.values()
-    del entry["checkpoint_sha1"]  # a cell cached before fingerprints were recorded
-    assert cell() == 2.0 and len(calls) == 2
+    assert entry["mujoco"] == zero_shot.mujoco.__version__
+    assert cell(refresh=True) == 2.0 and len(calls) == 2  # same file, same MuJoCo: kept
+    del entry["mujoco"]  # a cell measured before cells recorded their MuJoCo
+    del entry["checkpoint_sha1"]
+    assert cell() == 2.0 and len(calls) == 2  # reused unless refreshed
     assert cell(refresh=True) == 3.0 and cell() == 3.0 and len(calls) == 3
+    cache[next(iter(cache))]["mujoco"] = "3.1.0"  # another MuJoCo's number
+    assert cell() == 3.0 and cell(refresh=True) == 4.0 and len(calls) == 4
     ck.write_bytes(b"once more")  # a column shown from the cache only: no stale cell
     assert zero_shot.evaluate_cell("NerveNet", "SnakeThree", "SnakeFour", tmp_path, 3, cache,
                                    lambda key: None, evaluate_missing=False) is None
-    assert len(calls) == 3
+    assert len(calls) == 4
 
 
 def test_zero_shot_runs_sharing_a_record_keep_each_others_cells(tmp_path):
