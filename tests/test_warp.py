@@ -137,6 +137,24 @@ def test_training_under_warp_sizes_the_contact_buffer_for_the_vmapped_seeds():
 
 
 @needs_warp
+def test_several_bodies_train_in_one_program_under_warp():
+    """Each body of a several-body program has its own Warp batch and contact buffer."""
+    from nervenet_jax import TrainConfig, factory
+    from nervenet_jax.driver import run_training
+
+    cfg = TrainConfig.from_flat(env="WalkerHopper,SnakeThree", model="nervenet", prop_steps=2,
+                                physics_impl="warp", profile="fast", num_envs=2,
+                                unroll_length=4, num_minibatches=2, update_epochs=1,
+                                total_steps=16, reset_pool=2, max_episode_steps=10)
+    setup = factory.make_setup(cfg)
+    assert [e.physics_impl for e in setup.envs] == ["warp", "warp"]
+    res = run_training(cfg)
+    rows = res["rows"][0]
+    assert len(rows) == 2 and all(np.isfinite(r["loss"]) for r in rows), rows
+    assert {"WalkerHopper/episode_return", "SnakeThree/episode_return"} <= set(rows[-1])
+
+
+@needs_warp
 def test_warp_batches_refuse_map_and_randomisation():
     env = envs.make("SnakeThree", physics_impl="warp")
     with pytest.raises(ValueError, match="vmap"):

@@ -6,3 +6,4 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -c "import importlib.metadata as m; print('mujoco', m.version('mujoco'), 'mujoco-mjx', m.version('mujoco-mjx'))"
+python3 -c "from nervenet_jax import envs; print('physics_impl auto ->', envs.pick_physics_impl('auto'))" 2>&1 | grep -v "Failed to import"
