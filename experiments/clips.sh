@@ -4,9 +4,9 @@
 set -euo pipefail
 clip() { nervenet-jax render "$1" --env "$2" --steps 300 --every 5 --width 200 --height 150 \
     --out "docs/clips/$3.gif"; }
-clip checkpoints/nervenet/CentipedeSix CentipedeSix nervenet-CentipedeSix
-clip checkpoints/nervenet/CentipedeSix CentipedeTwenty nervenet-CentipedeSix-to-Twenty
-clip checkpoints/nervenet/CentipedeSix CentipedeForty nervenet-CentipedeSix-to-Forty
+clip checkpoints/nervenet/CentipedeSix/seed3 CentipedeSix nervenet-CentipedeSix
+clip checkpoints/nervenet/CentipedeSix/seed3 CentipedeTwenty nervenet-CentipedeSix-to-Twenty
+clip checkpoints/nervenet/CentipedeSix/seed3 CentipedeForty nervenet-CentipedeSix-to-Forty
 clip checkpoints/nervenet/SnakeThree SnakeSeven nervenet-SnakeThree-to-Seven
-clip checkpoints/nervenet/CentipedeSix CentipedeEight nervenet-CentipedeSix-to-Eight
+clip checkpoints/nervenet/CentipedeSix/seed3 CentipedeEight nervenet-CentipedeSix-to-Eight
 clip checkpoints/treenet/CentipedeSix CentipedeEight treenet-CentipedeSix-to-Eight
