@@ -3,6 +3,8 @@ program, step a single environment of each family as MJX's JAX implementation do
 forces included). Run where warp-lang is installed (a GPU machine, or a CPU one: Warp compiles
 its kernels for the CPU too), alone and in batches (one contact buffer for the batch)."""
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -194,3 +196,20 @@ def test_auto_picks_warp_on_a_gpu_where_it_is_installed(monkeypatch):
     assert envs.pick_physics_impl("auto") == "jax"
     setup = factory.make_setup(cfg.replace(num_envs=2))  # where Warp is missing: the JAX step
     assert setup.envs[0].physics_impl == "jax"
+
+
+def test_a_checkpoint_from_before_physics_impl_says_jax():
+    """A stored config without ``physics_impl`` was stepped by the JAX implementation (a
+    resumed run stays on it); a stored ``auto`` or ``warp`` is kept."""
+    from nervenet_jax import TrainConfig, checkpoint
+
+    old = TrainConfig.from_flat(env="SnakeThree").to_dict()
+    del old["env"]["physics_impl"]
+    assert checkpoint.stored_config(old).env.physics_impl == "jax"
+    flat = {k: v for k, v in TrainConfig().flat().items() if k != "physics_impl"}
+    assert checkpoint.stored_config(flat).env.physics_impl == "jax"
+    for impl in ("auto", "warp"):
+        kept = TrainConfig.from_flat(physics_impl=impl).to_dict()
+        assert checkpoint.stored_config(kept).env.physics_impl == impl
+    walkers = Path(__file__).resolve().parents[1] / "checkpoints" / "nervenet" / "Walkers"
+    assert checkpoint.load(walkers).config.env.physics_impl == "jax"  # trained before

@@ -140,6 +140,15 @@ def _final_return(file: Path) -> float:
     return -math.inf if score is None or math.isnan(score) else float(score)
 
 
+def stored_config(d: dict) -> TrainConfig:
+    """The config a checkpoint stored. One written before ``physics_impl`` existed was stepped
+    by MJX's JAX implementation, so it says ``jax`` (a resumed run stays on it unless
+    ``--physics-impl`` says otherwise), not the ``auto`` a new config defaults to."""
+    config = TrainConfig.from_dict(d)
+    env = d.get("env") if isinstance(d.get("env"), dict) else d
+    return config if "physics_impl" in env else config.replace(physics_impl="jax")
+
+
 def load(path: str | os.PathLike, xml: str | os.PathLike | None = None) -> Checkpoint:
     """Read a checkpoint; ``ValueError`` if it is missing or not one of ours.
 
@@ -158,7 +167,7 @@ def load(path: str | os.PathLike, xml: str | os.PathLike | None = None) -> Check
         raise ValueError(f"{file}: checkpoint format {meta.get('format')} is not supported "
                          f"(this version reads formats {list(READABLE_FORMATS)}); upgrade "
                          "nervenet-jax")
-    config = _locate_body(TrainConfig.from_dict(meta["config"]), xml, file)
+    config = _locate_body(stored_config(meta["config"]), xml, file)
     template = factory.network(config, factory.padded_graph(config)).init(jax.random.PRNGKey(0))
     params = _fill(template, "params", arrays, file)
     stats = RunningStats(**{k: jnp.asarray(arrays[f"obs_stats/{k}"])
