@@ -222,6 +222,9 @@ def test_render_puts_the_records_between_markers_and_plots_them(records, tmp_pat
     assert len(train) == 1 and series[train[0]] == ([2], [recs[0]["train_env_steps_per_s"]])
     raw_lines = [k for k in series if "raw stepping" in k]
     assert sorted(series[k][0][0] for k in raw_lines) == [2, 4096]  # 8-seed raw not repeated
+    warp = dict(raw, physics_impl="warp")  # Warp's raw stepping is a line of its own
+    labels = [bench_records_lib.series_label(r, "raw_env_steps_per_s") for r in (raw, warp)]
+    assert labels[0] != labels[1] and labels[1].endswith("vmap, warp, MJX 4.2.0")
 
     doc = tmp_path / "bench.md"
     doc.write_text("# Benchmarks\n\nhand-written notes\n")

@@ -39,18 +39,21 @@ def series_label(record: dict, metric: str) -> str:
     """One line of the throughput plot.
 
     Training: device, env, model, seeds, network variant, profile; raw stepping: device, env,
-    profile, batch mode (the network does not matter). A reset pool counts as one setting
-    whatever its size (its size follows the batch).
+    profile, batch mode, physics implementation (the network does not matter). A reset pool
+    counts as one setting whatever its size (its size follows the batch); the MJX version ends
+    the label where the record names it.
     """
-    pool = ", reset pool" if record.get("reset_pool") else ""
-    pool += f", MJX {record['mujoco_mjx']}" if record.get("mujoco_mjx") else ""
+    tail = (", reset pool" if record.get("reset_pool") else "") + (
+        f", MJX {record['mujoco_mjx']}" if record.get("mujoco_mjx") else "")
     if metric == "raw_env_steps_per_s":
+        impl = record.get("physics_impl", "jax")
         return (f"{record['device']}, {record['env']}, raw stepping, "
-                f"{record.get('profile', '?')}, {record.get('batch_mode', '?')}{pool}")
+                f"{record.get('profile', '?')}, {record.get('batch_mode', '?')}"
+                f"{', ' + impl if impl != 'jax' else ''}{tail}")
     v = variant({k: x for k, x in record.items() if k != "reset_pool"})
     return (f"{record['device']}, {record['env']}, {record.get('model', '?')} "
             f"x{record.get('seeds', 1)} seeds{', ' + v if v else ''}, "
-            f"{record.get('profile', '?')}{pool}")
+            f"{record.get('profile', '?')}{tail}")
 
 
 def throughput_series(records: Sequence[dict]) -> dict[str, tuple[list[int], list[float]]]:
