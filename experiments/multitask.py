@@ -29,7 +29,14 @@ PAPER = {"WalkerHalfHumanoid": 2536.5, "WalkerHopper": 2113.6, "WalkerOstrich": 
 def run_folder(folder: Path, zero_shot: list[str], episodes: int, seed: int) -> dict:
     seeds = checkpoint.load_seeds(folder)
     first = next(iter(seeds.values()))
-    bodies = list(first.config.env.names) + zero_shot
+    refused = {}
+    for body in zero_shot:  # a model with layers per body drives none but its own
+        try:
+            evaluate.policy_for(first, body, profile="faithful")
+        except ValueError as err:
+            refused[body] = str(err)
+            print(f"[{folder}] {body}: no zero-shot ({err})", file=sys.stderr, flush=True)
+    bodies = list(first.config.env.names) + [b for b in zero_shot if b not in refused]
     rows: dict[str, dict[str, float]] = {}
     for s, ck in seeds.items():
         rows[str(s)] = {}
@@ -43,6 +50,7 @@ def run_folder(folder: Path, zero_shot: list[str], episodes: int, seed: int) -> 
     means = {b: float(np.mean([r[b] for r in rows.values()])) for b in bodies}
     return {"folder": str(folder), "model": first.config.network.model,
             "trained_on": list(first.config.env.names), "zero_shot": zero_shot,
+            "zero_shot_refused": refused,
             "env_steps_per_body": first.meta.get("env_steps"), "episodes": episodes,
             "eval_seed": seed, "profile": "faithful", "backend": "mujoco", "seeds": rows,
             "mean": means, "paper_multitask_nervenet": PAPER}

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -28,17 +30,30 @@ from nervenet_jax.robustness import PAPER_FACTORS, parse_factors, sweep
 OUT = Path("benchmarks/results/robustness")
 
 
+def sweep_seed(folder: Path, s: int, episodes: int, seed: int, env: str | None,
+               factors: dict[str, tuple[float, ...]]) -> dict:
+    """One seed of ``folder`` through the sweep, with its time (a worker process's job)."""
+    t0 = time.perf_counter()
+    row = sweep(checkpoint.load_seeds(folder)[s], env, factors, episodes, seed,
+                progress=lambda line: print(f"[{folder} seed {s}] {line}", file=sys.stderr,
+                                            flush=True))
+    row["seconds"] = time.perf_counter() - t0
+    return row
+
+
 def run_folder(folder: Path, episodes: int, seed: int, env: str | None,
-               factors: dict[str, tuple[float, ...]] = PAPER_FACTORS) -> dict:
-    """Every seed of ``folder`` through the sweep (default the paper's); means over seeds."""
+               factors: dict[str, tuple[float, ...]] = PAPER_FACTORS, workers: int = 1) -> dict:
+    """Every seed of ``folder`` through the sweep (default the paper's), ``workers`` seeds at
+    a time in their own processes; means over seeds."""
     seeds = checkpoint.load_seeds(folder)
-    rows = {}
-    for s, ck in seeds.items():
-        t0 = time.perf_counter()
-        rows[str(s)] = sweep(ck, env, factors, episodes, seed,
-                             progress=lambda line, s=s: print(f"[{folder} seed {s}] {line}",
-                                                              file=sys.stderr, flush=True))
-        rows[str(s)]["seconds"] = time.perf_counter() - t0
+    if workers > 1:
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds JAX
+        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            futures = {s: pool.submit(sweep_seed, folder, s, episodes, seed, env, factors)
+                       for s in seeds}
+            rows = {str(s): f.result() for s, f in futures.items()}
+    else:
+        rows = {str(s): sweep_seed(folder, s, episodes, seed, env, factors) for s in seeds}
     first = next(iter(seeds.values()))
     out = {"folder": str(folder), "env": env or first.config.env.name,
            "model": first.config.network.model, "episodes": episodes, "eval_seed": seed,
@@ -59,12 +74,14 @@ def main() -> None:
     p.add_argument("--env", help="body to sweep (default: each checkpoint's own)")
     p.add_argument("--factors", help="another sweep, as the robustness command's --factors")
     p.add_argument("--tag", default="", help="record name suffix (<set>-<Env>-<tag>.json)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="seeds swept at once, each in its own process")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
     factors = parse_factors(args.factors) if args.factors else PAPER_FACTORS
     args.out.mkdir(parents=True, exist_ok=True)
     for folder in args.folders:
-        rec = run_folder(folder, args.episodes, args.seed, args.env, factors)
+        rec = run_folder(folder, args.episodes, args.seed, args.env, factors, args.workers)
         tag = f"-{args.tag}" if args.tag else ""
         name = f"{folder.parent.name}-{rec['env']}{tag}.json"  # checkpoints/<set>/<Env>
         (args.out / name).write_text(json.dumps(rec, indent=1))
