@@ -675,7 +675,8 @@ def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
         for f in sorted(folder.glob("seed*/checkpoint.npz")):
             meta = checkpoint.read_meta(f)
             cfg = TrainConfig.from_dict(meta["config"])
-            assert cfg.network.model == model.split("-")[0], f
+            # nervenet-undirected/ holds nervenet agents, mlp-sharing/ mlp-sharing ones
+            assert cfg.network.model in (model, model.split("-")[0]), f
             # a folder of one body is named by it; one of several bodies by their set
             assert cfg.env.name == env or (cfg.env.multi and env == "Walkers"), f
             assert f.parent.name == f"seed{meta['seed']}", f
