@@ -355,3 +355,54 @@ def test_time_to_walk_recipes_build_valid_configs_and_overrides_parse():
         ttw.parse_set(["total_steps"])
     with pytest.raises(SystemExit, match="unknown recipe"):
         ttw.run("no-such-recipe", {}, 1, 2500.0, Path("unused"))
+
+
+def test_table52_ratio_compares_training_returns_at_equal_steps(tmp_path, monkeypatch):
+    """The multi-task run's last 40 iterations against the single-walker run's 40 that end at
+    the same env steps, both means over seeds; rewards come from the multitask records."""
+    t52 = _script("table52")
+    monkeypatch.setattr(t52, "RESULTS", tmp_path)
+    monkeypatch.setattr(t52, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(t52, "SETS", {"MLP": ("mlp-sharing", "multi", "mlp")})
+    steps = 2048
+
+    def write(run: str, rows_per_seed: list[list[dict]]) -> None:
+        for s, rows in enumerate(rows_per_seed):
+            d = tmp_path / "runs" / run / f"seed{s}"
+            d.mkdir(parents=True)
+            (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+    multi = [[{"env_steps": steps * (i + 1),
+               **{f"{w}/episode_return": 10.0 * (s + 1) for w in t52.WALKERS}}
+              for i in range(50)] for s in range(2)]  # seeds 10 and 20: mean 15
+    write("multi", multi)
+    for w in t52.WALKERS:  # 100 iterations: 30 up to the multi run's end, then 60
+        write(f"h200-mlp-{w}-fast", [[{"env_steps": steps * (i + 1),
+                                      "episode_return": 30.0 if i < 50 else 60.0}
+                                     for i in range(100)]])
+    (tmp_path / "multitask").mkdir()
+    (tmp_path / "multitask" / "mlp-sharing-Walkers.json").write_text(json.dumps(
+        {"env_steps_per_body": 50 * steps, "mean": {w: 1.0 for w in t52.WALKERS}}))
+    table = t52.build()["MLP"]
+    cell = table["walkers"]["WalkerHopper"]
+    assert cell["multi_train_return"] == pytest.approx(15.0)
+    assert cell["single_train_return"] == pytest.approx(30.0)  # not the later 60
+    assert cell["ratio"] == pytest.approx(0.5) and cell["at_env_steps"] == 50 * steps
+    assert cell["multi_reward"] == 1.0 and cell["single_reward"] is None  # no single record
+    assert "| mlp-sharing / mlp, at 0.10M steps per walker | 50.0%" in t52.markdown(
+        {"MLP": table})
+
+
+def test_table53_averages_each_walkers_record_beside_the_paper(tmp_path, monkeypatch):
+    t53 = _script("table53")
+    monkeypatch.setattr(t53, "RECORDS", tmp_path)
+    for k, w in enumerate(t53.WALKERS):
+        (tmp_path / f"nervenet-{w}.json").write_text(json.dumps(
+            {"mass_mean": 0.5 + 0.1 * k, "strength_mean": 0.2, "base_reward": 100.0,
+             "episodes": 50}))
+    table = t53.build()
+    assert table["NerveNet/mass"]["mean"] == pytest.approx(0.7)
+    assert table["NerveNet/mass"]["episodes"] == [50]
+    assert table["MLP/mass"]["mean"] is None  # no MLP records: no mean
+    assert np.mean(list(table["NerveNet/mass"]["paper"].values())) == pytest.approx(0.857,
+                                                                                    abs=1e-3)
