@@ -1,6 +1,8 @@
 # Sourced by the device scripts: install the carried wheels (.whls/, experiments/device/slim_wheels.py)
 # and put them and src/ on the path; prints the card so every record's log names it.
-# The tracked tree (checkpoints included) plus .whls/ fits the 64 MiB a call carries.
+# The tracked tree without checkpoints/ and benchmarks/ (about 7 MB; with them about 66 MB)
+# plus .whls/ fits the 64 MiB a call carries: park the two outside the tree for a call that
+# does not read them.
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
     --target /tmp/site .whls/*.whl && export PYTHONPATH=/tmp/site:$PWD/src || exit
 export PYTHONUNBUFFERED=1
