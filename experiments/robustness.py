@@ -34,7 +34,7 @@ def sweep_seed(folder: Path, s: int, episodes: int, seed: int, env: str | None,
                factors: dict[str, tuple[float, ...]]) -> dict:
     """One seed of ``folder`` through the sweep, with its time (a worker process's job)."""
     t0 = time.perf_counter()
-    row = sweep(checkpoint.load_seeds(folder)[s], env, factors, episodes, seed,
+    row = sweep(checkpoint.load_seeds(folder, [s])[s], env, factors, episodes, seed,
                 progress=lambda line: print(f"[{folder} seed {s}] {line}", file=sys.stderr,
                                             flush=True))
     row["seconds"] = time.perf_counter() - t0
