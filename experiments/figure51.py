@@ -12,7 +12,10 @@ writes the record of a finished run folder. A record,
 ``benchmarks/results/figure51/<model>-<task>.json``, keeps every seed's training curve (env
 steps, mean return of the episodes finished in each update), its final training return (the
 mean over the last 10% of updates, as ``train`` reports it) and a deterministic evaluation of
-its final checkpoint (C MuJoCo, the task's physics, 10 episodes, evaluation seed 0).
+its final checkpoint (C MuJoCo, the task's physics, 10 episodes, evaluation seed 0). A run
+killed part way resumes where it stopped when ``train`` is run again on the same ``--runs``;
+its record's ``compile_s`` and ``wall_s`` are then those of the last part
+(``resumed_from_steps`` says where that part began).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ TASKS = ("InvertedPendulumPaper", "InvertedDoublePendulum", "Reacher", "Swimmer"
          "Hopper", "Walker2d", "Ant")
 MODELS = ("mlp", "treenet", "nervenet")
 RECIPE = dict(num_envs=32, unroll_length=64, num_minibatches=32, update_epochs=10,
-              profile="faithful", checkpoint_every=50)
+              profile="faithful", checkpoint_every=10)
 RECORDS = Path("benchmarks/results/figure51")
 EVAL_EPISODES = 10
 
@@ -59,8 +62,10 @@ def record_of(folder: Path, episodes: int = EVAL_EPISODES) -> dict:
                                          seed=0)["reward_mean"]
     flat = cfg["config"]
     return {"task": flat["env"]["name"], "model": flat["network"]["model"], "seeds": seeds,
-            "env_steps_per_seed": summary["env_steps_per_seed"], "device": summary["device"],
-            "compile_s": summary["compile_s"], "wall_s": summary["wall_s"],
+            "env_steps_per_seed": max(c[-1][0] for c in curves.values()),
+            "device": summary["device"], "compile_s": summary["compile_s"],
+            "wall_s": summary["wall_s"],
+            "resumed_from_steps": summary.get("resumed_from_steps"),
             "config": flat, "final_return": final,
             "final_return_mean": float(np.mean(list(final.values()))),
             "final_return_std": float(np.std(list(final.values()))),
@@ -69,17 +74,28 @@ def record_of(folder: Path, episodes: int = EVAL_EPISODES) -> dict:
 
 
 def train(task: str, model: str, steps: int, seeds: list[int], runs: Path) -> Path:
-    """Train one (task, model) by the recipe; returns its run folder."""
-    from nervenet_jax import driver
+    """Train one (task, model) by the recipe; returns its run folder. A folder that holds a
+    killed run of the pair resumes it on to ``steps`` per seed (a finished one is left as is)."""
+    from nervenet_jax import checkpoint, driver
     from nervenet_jax.config import TrainConfig
 
+    driver.use_compile_cache(driver.default_compile_cache())
     config = TrainConfig.from_flat(env=task, model=model, total_steps=steps, seeds=tuple(seeds),
                                    **RECIPE)
     folder = runs / f"{model}-{task}"
+    resume = driver.load_resume(folder, seeds) if checkpoint.seed_files(folder) else None
+    done = min(int(ck.meta.get("env_steps") or 0) for ck in resume.values()) if resume else 0
+    if done >= steps:
+        print(f"[{model} {task}] already at {done} steps per seed", file=sys.stderr, flush=True)
+        return folder
+    if resume:
+        config = next(iter(resume.values())).config.replace(total_steps=steps - done)
+        print(f"[{model} {task}] resuming at {done} steps per seed", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     res = driver.run_training(config, folder, on_compiled=lambda s: print(
-        f"[{model} {task}] compiled in {s:.0f} s", file=sys.stderr, flush=True))
-    print(f"[{model} {task}] {steps} steps x {len(seeds)} seeds in "
+        f"[{model} {task}] compiled in {s:.0f} s", file=sys.stderr, flush=True),
+        resume=resume, target_steps=steps)
+    print(f"[{model} {task}] {steps - done} steps x {len(seeds)} seeds in "
           f"{time.perf_counter() - t0:.0f} s; final returns "
           f"{[round(v['final_return'], 1) for v in res['seeds'].values()]}",
           file=sys.stderr, flush=True)

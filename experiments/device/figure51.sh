@@ -1,15 +1,48 @@
 #!/usr/bin/env bash
-# Device call: Figure 5.1 runs (experiments/figure51.py train: the paper's recipe, 3 vmapped
-# seeds per program, Gymnasium's own physics) for TASKS x MODELS at STEPS env steps per seed,
-# until DEADLINE (s from the start of the call, default 540); the records of the finished
-# (task, model) pairs come back as $OUT/figure51-records.tar.gz (unpack into the repository
-# root), the log as $OUT/figure51.log.   carry [".whls"]
-source experiments/device/setup.sh
-deadline=${DEADLINE:-540}
+# Device calls: Figure 5.1 runs (experiments/figure51.py train: the paper's recipe, 3 vmapped
+# seeds per program, Gymnasium's own physics, MJX's JAX step) for TASKS x MODELS at STEPS env
+# steps per seed. Every (task, model) pair is its own process, all started at once and sharing
+# the GPU (the recipe's 32 envs leave it mostly idle, so they overlap; their compiles run in
+# parallel on the host's cores), until DEADLINE (s from the call's start, default 550).
+# Runs live in RUNS/<model>-<task> (RUNS default /tmp/runs/figure51) and the compile cache in
+# ~/.cache/nervenet-jax, both of which a held machine keeps from one call to the next: a pair
+# whose run exists resumes it, a finished pair writes its record (RUNS/records/). Each call ends
+# by packing RUNS (runs, records, each pair's log) into $OUT/figure51.tgz.NN parts of at most
+# 15 MiB; unpack with `cat figure51.tgz.* | tar xz -C runs/figure51`, then
+# `python experiments/figure51.py record runs/figure51/*-*` writes every record here.
+# carry [".whls"] (gymnasium's wheels among them), checkpoints/ and benchmarks/ parked.
 set -o pipefail
-timeout -s KILL $(( deadline - 20 )) python3 experiments/figure51.py train \
-    --tasks "${TASKS:-InvertedPendulumPaper,InvertedDoublePendulum,Reacher,Swimmer}" \
-    --models "${MODELS:-mlp,treenet,nervenet}" --steps "${STEPS:-1e6}" --runs runs/figure51 \
-    --records benchmarks/results/figure51 2>&1 | grep -v "import warp\|mujoco_warp" \
-    | tee "$OUT/figure51.log"
-tar czf "$OUT/figure51-records.tar.gz" benchmarks/results/figure51
+start=$(date +%s)
+source experiments/device/setup.sh
+export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the card
+deadline=${DEADLINE:-550}
+runs=${RUNS:-/tmp/runs/figure51}
+tasks=${TASKS:-Ant,HalfCheetah,Walker2d,Hopper,Swimmer,Reacher,InvertedDoublePendulum,InvertedPendulumPaper}
+models=${MODELS:-nervenet,treenet,mlp}
+mkdir -p "$runs/records"
+left=$(( deadline - ($(date +%s) - start) - 30 ))
+pids=()
+for task in ${tasks//,/ }; do
+    for model in ${models//,/ }; do
+        timeout -s KILL "$left" python3 experiments/figure51.py train --tasks "$task" \
+            --models "$model" --steps "${STEPS:-1e6}" --runs "$runs" \
+            --records "$runs/records" >> "$runs/$model-$task.log" 2>&1 &
+        pids+=($!)
+    done
+done
+wait "${pids[@]}"
+for log in "$runs"/*.log; do
+    echo "== $log"; grep -v "Failed to import\|mujoco_warp" "$log" | tail -2
+done
+python3 - "$runs" <<'EOF'
+import gzip, json, sys
+from pathlib import Path
+for f in sorted(Path(sys.argv[1]).glob("*-*/seed0/metrics.jsonl*")):
+    text = f.read_text() if f.suffix == ".jsonl" else gzip.decompress(f.read_bytes()).decode()
+    rows = [json.loads(x) for x in text.splitlines() if x.strip()]
+    if rows:
+        print(f"{f.parts[-3]:40s} steps {rows[-1]['env_steps']:>9.0f} return "
+              f"{rows[-1].get('episode_return')} steps/s {rows[-1].get('steps_per_s', 0):.0f}")
+EOF
+tar czf - -C "$runs" . | split -b 15m -d - "$OUT/figure51.tgz."
+ls -la "$OUT"
