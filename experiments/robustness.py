@@ -66,6 +66,22 @@ def run_folder(folder: Path, episodes: int, seed: int, env: str | None,
     return out
 
 
+def check_folders(folders: list[Path], env: str | None) -> str | None:
+    """What would stop the sweep of one of ``folders`` part way (a folder without seed
+    checkpoints, a checkpoint of several bodies without ``--env``), checked before any sweep
+    starts; None when every folder can be swept."""
+    for folder in folders:
+        files = checkpoint.seed_files(folder)
+        if not files:
+            return f"{folder} holds no seed<k>/{checkpoint.FILENAME}"
+        if env is None:
+            names = checkpoint.load(files[min(files)].parent).config.env.names
+            if len(names) > 1:
+                return (f"{folder} drives {len(names)} bodies ({', '.join(names)}): sweep it "
+                        "alone with --env NAME, or leave it out of the list")
+    return None
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("folders", nargs="+", type=Path, help="folders of seed<k>/ checkpoints")
@@ -79,6 +95,10 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
     factors = parse_factors(args.factors) if args.factors else PAPER_FACTORS
+    problem = check_folders(args.folders, args.env)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        raise SystemExit(2)
     args.out.mkdir(parents=True, exist_ok=True)
     for folder in args.folders:
         rec = run_folder(folder, args.episodes, args.seed, args.env, factors, args.workers)

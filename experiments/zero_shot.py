@@ -33,12 +33,13 @@ import numpy as np
 from nervenet_jax import checkpoint, evaluate
 from nervenet_jax.plotting import plot_table
 
-COLUMNS = ("NerveNet", "NerveNet-undirected", "MLPAA", "MLPP", "TreeNet", "Random")
+COLUMNS = ("NerveNet", "NerveNet-undirected", "MLPAA", "MLPP", "TreeNet", "MLP-Bind", "Random")
 # column -> (checkpoint folder, transfer scheme); NerveNet-undirected is the paper's own model
 SOURCES_OF = {"NerveNet": ("nervenet", None), "NerveNet-undirected": ("nervenet-undirected", None),
               "MLPAA": ("mlp", "mlpaa"),
-              "MLPP": ("mlp", "mlpp"), "TreeNet": ("treenet", None), "MLP": ("mlp", None)}
-PRETRAINED_COLUMNS = ("NerveNet", "NerveNet-undirected", "MLP", "TreeNet")
+              "MLPP": ("mlp", "mlpp"), "TreeNet": ("treenet", None), "MLP": ("mlp", None),
+              "MLP-Bind": ("mlp-bind", None)}
+PRETRAINED_COLUMNS = ("NerveNet", "NerveNet-undirected", "MLP", "TreeNet", "MLP-Bind")
 # Table 5.1 (mean reward of the pre-trained agents) and "solved" for SnakeThree.
 PAPER_PRETRAINED = {"CentipedeFour": {"NerveNet": 2799.9, "MLP": 2398.5, "TreeNet": 1429.6},
                     "CentipedeSix": {"NerveNet": 2507.1, "MLP": 2793.0, "TreeNet": 2229.7},
@@ -67,6 +68,19 @@ PAPER = {
     **{("SnakeFour", t): {"NerveNet": n} for t, n in
        zip(FAMILIES["snake"]["SnakeFour"], (342.9, 351.9, 313.1), strict=True)},
 }
+# MLP-Bind's, from the paper's appendix Table D.1 ("Reward Average")
+PAPER_MLP_BIND = {
+    **{("CentipedeFour", f"Centipede{s}"): {"MLP-Bind": b} for s, b in
+       zip(SIZES[1:], (62.13, 24.62, 30.06, 28.79, 41.41, 44.94, 36.53, 27.76), strict=True)},
+    **{("CentipedeSix", f"Centipede{s}"): {"MLP-Bind": b} for s, b in
+       zip(SIZES[2:], (235.97, 18.65, 14.92, 15.69, 14.25, 10.74, 6.63), strict=True)},
+    **{("CentipedeFour", f"CpCentipede{s}"): {"MLP-Bind": b} for s, b in
+       zip(SIZES[1:6], (11.47, 7.34, 7.74, 6.35, 7.52), strict=True)},
+    **{("CentipedeSix", f"CpCentipede{s}"): {"MLP-Bind": b} for s, b in
+       zip(SIZES[2:6], (29.09, 8.82, 8.32, 11.02), strict=True)},
+}
+PAPER = {cell: {**PAPER.get(cell, {}), **PAPER_MLP_BIND.get(cell, {})}
+         for cell in {**PAPER, **PAPER_MLP_BIND}}
 
 
 def seed_checkpoints(root: Path, model: str, source: str) -> list[Path]:

@@ -160,7 +160,8 @@ def test_cli_train_and_evaluate_an_xml_body(quadruped, tmp_path, capsys):
                  "--total-steps", "64", "--num-envs", "4", "--unroll-length", "8",
                  "--num-minibatches", "2", "--update-epochs", "1", "--reset-pool", "4",
                  "--max-episode-steps", "20", "--out", str(out), "--no-progress",
-                 "--compile-cache", "none"]) == 0
+                 "--compile-cache", "none", "--profile", "fast",  # the cheaper compile
+                 "--iterations-per-call", "0"]) == 0
     ck = checkpoint.load(out)
     assert ck.config.env.name == str(quadruped.resolve()) and len(ck.config.env.xml_sha256) == 64
     capsys.readouterr()

@@ -406,3 +406,14 @@ def test_table53_averages_each_walkers_record_beside_the_paper(tmp_path, monkeyp
     assert table["MLP/mass"]["mean"] is None  # no MLP records: no mean
     assert np.mean(list(table["NerveNet/mass"]["paper"].values())) == pytest.approx(0.857,
                                                                                     abs=1e-3)
+
+
+def test_robustness_refuses_a_list_it_cannot_finish_before_sweeping(tmp_path):
+    """A folder of several bodies (without --env) or without seed checkpoints stops the run
+    before the first sweep, not after the folders listed before it."""
+    rob = _script("robustness")
+    single, multi = (ROOT / "checkpoints/nervenet" / n for n in ("WalkerHopper", "Walkers"))
+    assert rob.check_folders([single], None) is None
+    assert "drives 5 bodies" in rob.check_folders([single, multi], None)
+    assert rob.check_folders([single, multi], "WalkerHopper") is None
+    assert "holds no seed" in rob.check_folders([single, tmp_path], None)

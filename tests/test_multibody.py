@@ -116,7 +116,7 @@ def test_two_bodies_lower_as_one_program():
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("multi") / "run"
     argv = ["train", "--env", ",".join(BODIES), "--out", str(out), "--no-progress",
-            "--compile-cache", "none"]
+            "--compile-cache", "none", "--iterations-per-call", "0"]
     for key, value in TINY.flat().items():
         if key in ("env",) or value == TrainConfig().flat()[key]:
             continue
