@@ -1,6 +1,6 @@
 """Table 5.3's walker rows: the robustness records of the single-walker agents beside the paper.
 
-    python experiments/robustness.py --episodes 50 \
+    python experiments/robustness.py --workers 2 \
         checkpoints/{nervenet,mlp}/Walker{HalfHumanoid,Hopper,Ostrich,Wolf,Horse}
     python experiments/table53.py     # the table; writes benchmarks/results/robustness/table53.json
 
