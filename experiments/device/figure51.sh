@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Device calls: Figure 5.1 runs (experiments/figure51.py train: the paper's recipe, 3 vmapped
 # seeds per program, Gymnasium's own physics, MJX's JAX step) for TASKS x MODELS at STEPS env
-# steps per seed. Every (task, model) pair is its own process, all started at once and sharing
-# the GPU (the recipe's 32 envs leave it mostly idle, so they overlap; their compiles run in
-# parallel on the host's cores), until DEADLINE (s from the call's start, default 550).
+# steps per seed. Every (task, model) pair is its own process sharing the GPU, PARALLEL of them
+# at a time (default 6; the next pair starts when one ends), until DEADLINE (s from the call's
+# start, default 550). All 24 at once on one H100 spent most of a call compiling (144-352 s
+# each on 16 host cores) and trained at 293-811 env steps/s per pair
+# (benchmarks/results/figure51/nvidia-h100_24-at-once.log).
 # Runs live in RUNS/<model>-<task> (RUNS default /tmp/runs/figure51) and the compile cache in
 # ~/.cache/nervenet-jax, both of which a held machine keeps from one call to the next: a pair
 # whose run exists resumes it, a finished pair writes its record (RUNS/records/). Each call ends
@@ -20,17 +22,18 @@ runs=${RUNS:-/tmp/runs/figure51}
 tasks=${TASKS:-Ant,HalfCheetah,Walker2d,Hopper,Swimmer,Reacher,InvertedDoublePendulum,InvertedPendulumPaper}
 models=${MODELS:-nervenet,treenet,mlp}
 mkdir -p "$runs/records"
-left=$(( deadline - ($(date +%s) - start) - 30 ))
-pids=()
 for task in ${tasks//,/ }; do
     for model in ${models//,/ }; do
+        while (( $(jobs -rp | wc -l) >= ${PARALLEL:-6} )); do wait -n; done
+        left=$(( deadline - ($(date +%s) - start) - 30 ))
+        (( left > 60 )) || break 2
+        echo "[$(date +%T)] $model on $task"
         timeout -s KILL "$left" python3 experiments/figure51.py train --tasks "$task" \
             --models "$model" --steps "${STEPS:-1e6}" --runs "$runs" \
             --records "$runs/records" >> "$runs/$model-$task.log" 2>&1 &
-        pids+=($!)
     done
 done
-wait "${pids[@]}"
+wait
 for log in "$runs"/*.log; do
     echo "== $log"; grep -v "Failed to import\|mujoco_warp" "$log" | tail -2
 done
