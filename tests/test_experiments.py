@@ -417,3 +417,38 @@ def test_robustness_refuses_a_list_it_cannot_finish_before_sweeping(tmp_path):
     assert "drives 5 bodies" in rob.check_folders([single, multi], None)
     assert rob.check_folders([single, multi], "WalkerHopper") is None
     assert "holds no seed" in rob.check_folders([single, tmp_path], None)
+
+
+def test_figure51_train_resumes_a_killed_pair_and_leaves_a_finished_one(tmp_path, monkeypatch):
+    """``figure51.py train`` on a folder that holds a pair's checkpoints goes on from them to
+    the steps asked for, with the checkpoint's own config; a pair already there is not
+    trained again; a new pair trains by the recipe."""
+    from types import SimpleNamespace
+
+    from nervenet_jax import checkpoint, driver
+    from nervenet_jax.config import TrainConfig
+
+    fig = _script("figure51")
+    calls = []
+    monkeypatch.setattr(driver, "use_compile_cache", lambda path: path)
+    monkeypatch.setattr(driver, "run_training", lambda config, folder, **kw: calls.append(
+        (config, kw)) or {"seeds": {}})
+    old = TrainConfig.from_flat(env="Reacher", model="mlp", total_steps=10_000, seeds=(0, 1),
+                                **fig.RECIPE)
+    done = {}
+    monkeypatch.setattr(checkpoint, "seed_files", lambda folder: dict.fromkeys(done, "f"))
+    monkeypatch.setattr(driver, "load_resume", lambda folder, seeds: {
+        s: SimpleNamespace(meta={"env_steps": done[s]}, config=old) for s in seeds})
+
+    fig.train("Reacher", "mlp", 10_000, [0, 1], tmp_path)  # nothing there: a fresh run
+    config, kw = calls.pop()
+    assert config.run.total_steps == 10_000 and kw["resume"] is None
+    assert config.run.num_envs == 32 and config.ppo.update_epochs == 10
+    done.update({0: 4096, 1: 6144})  # killed part way: on from the seed furthest behind
+    fig.train("Reacher", "mlp", 10_000, [0, 1], tmp_path)
+    config, kw = calls.pop()
+    assert config.run.total_steps == 10_000 - 4096 and sorted(kw["resume"]) == [0, 1]
+    assert kw["target_steps"] == 10_000
+    done.update({0: 10_240, 1: 10_240})  # finished
+    fig.train("Reacher", "mlp", 10_000, [0, 1], tmp_path)
+    assert calls == []
