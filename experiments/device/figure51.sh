@@ -38,13 +38,14 @@ for log in "$runs"/*.log; do
     echo "== $log"; grep -v "Failed to import\|mujoco_warp" "$log" | tail -2
 done
 python3 - "$runs" <<'EOF'
-import gzip, json, sys
+import sys
 from pathlib import Path
-for f in sorted(Path(sys.argv[1]).glob("*-*/seed0/metrics.jsonl*")):
-    text = f.read_text() if f.suffix == ".jsonl" else gzip.decompress(f.read_bytes()).decode()
-    rows = [json.loads(x) for x in text.splitlines() if x.strip()]
+sys.path.insert(0, "experiments")
+from figure51 import read_rows
+for seed in sorted(Path(sys.argv[1]).glob("*-*/seed0")):
+    rows = read_rows(seed) if any(seed.glob("metrics.jsonl*")) else []
     if rows:
-        print(f"{f.parts[-3]:40s} steps {rows[-1]['env_steps']:>9.0f} return "
+        print(f"{seed.parent.name:40s} steps {rows[-1]['env_steps']:>9.0f} return "
               f"{rows[-1].get('episode_return')} steps/s {rows[-1].get('steps_per_s', 0):.0f}")
 EOF
 tar czf - -C "$runs" . | split -b 15m -d - "$OUT/figure51.tgz."
