@@ -176,6 +176,9 @@ PLANS = {
     "snake-baselines-32x64": [job(e, m, 3e6, tag="-32x64", snapshots=False,
                                   **dict(SNAKE_CPU, checkpoint_every=50))
                               for m in ("mlp", "treenet") for e in ("SnakeThree", "SnakeFour")],
+    # MLP-Bind (appendix D) on the Centipedes by the MLP Centipedes' recipe, MJX's JAX step
+    "centipede-mlp-bind": [job(e, "mlp-bind", 5e6, physics_impl="jax")
+                           for e in ("CentipedeSix", "CentipedeFour")],
     "six-nervenet-mlp": [job("CentipedeSix", "nervenet", 8e6), job("CentipedeSix", "mlp", 6e6)],
     "centipede-four": [job("CentipedeFour", "nervenet", 8e6), job("CentipedeFour", "mlp", 8e6),
                        job("SnakeFour", "nervenet", 15e6, **SNAKE),

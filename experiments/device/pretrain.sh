@@ -10,12 +10,13 @@
 # when there, else from the stage before); snake-directed-four-32x64 and its -faithful-a: the
 # same two stages for SnakeFour. snake-baselines-32x64: MLP and TreeNet on SnakeThree
 # and SnakeFour by the CPU recipe, 3 seeds, the four jobs side by side (PARALLEL=2: two at a time).
+# centipede-mlp-bind: MLP-Bind on CentipedeSix and CentipedeFour side by side (the MLPs' recipe).
 # Finished or stopped runs come back as runs-<job>.tar.gz under $OUT.
 #   carry [".whls", ...]; DEADLINE (s, default 520) stops the jobs in time to pack them.
 source experiments/device/setup.sh
 plan=${PLAN:-six-directed}
 case "$plan" in
-    centipede-directed) share=(--parallel 2 --mem-fraction 0.45) ;;
+    centipede-directed|centipede-mlp-bind) share=(--parallel 2 --mem-fraction 0.45) ;;
     snake-directed*) share=(--parallel 2 --mem-fraction 0.45 --seeds-per-archive 4) ;;
     snake-baselines*) share=(--parallel "${PARALLEL:-4}" --mem-fraction 0.2 --seeds-per-archive 3) ;;
     *) share=(--parallel 1 --mem-fraction 0.9) ;;
