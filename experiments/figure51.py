@@ -25,6 +25,7 @@ import gzip
 import json
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -156,7 +157,13 @@ def plot(recs: dict[tuple[str, str], dict], out: Path) -> None:
             n = min(len(c) for c in curves)
             x = curves[0][:n, 0]
             ys = np.stack([c[:n, 1] for c in curves])
-            mean, std = np.nanmean(ys, 0), np.nanstd(ys, 0)
+            # an update in which no seed finished an episode has no return: left out, so a
+            # task whose episodes all end together (Swimmer: 1,000 steps) still draws a line
+            seen = np.isfinite(ys).any(0)
+            x, ys = x[seen], ys[:, seen]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean, std = np.nanmean(ys, 0), np.nanstd(ys, 0)
             ax.plot(x, mean, color=colours[m], label=m, lw=1.2)
             ax.fill_between(x, mean - std, mean + std, color=colours[m], alpha=0.2, lw=0)
         ax.set_title(task, fontsize=10)
