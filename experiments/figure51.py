@@ -135,6 +135,21 @@ def table(recs: dict[tuple[str, str], dict]) -> str:
     return "\n".join(lines)
 
 
+def mean_curve(curves: dict[str, list]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Env steps, mean and std over seeds of a record's training curves. An update in which no
+    seed finished an episode has no return and is left out, so a task whose episodes all end
+    together (Swimmer: every 1,000 steps) still draws a line."""
+    arrays = [np.array([(x, np.nan if y is None else y) for x, y in c], float)
+              for c in curves.values()]
+    n = min(len(c) for c in arrays)
+    x = arrays[0][:n, 0]
+    ys = np.stack([c[:n, 1] for c in arrays])
+    seen = np.isfinite(ys).any(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return x[seen], np.nanmean(ys[:, seen], 0), np.nanstd(ys[:, seen], 0)
+
+
 def plot(recs: dict[tuple[str, str], dict], out: Path) -> None:
     """One panel per task: each model's mean training curve over seeds, +- one std."""
     import matplotlib
@@ -152,18 +167,7 @@ def plot(recs: dict[tuple[str, str], dict], out: Path) -> None:
             r = recs.get((task, m))
             if r is None:
                 continue
-            curves = [np.array([(x, np.nan if y is None else y) for x, y in c], float)
-                      for c in r["curves"].values()]
-            n = min(len(c) for c in curves)
-            x = curves[0][:n, 0]
-            ys = np.stack([c[:n, 1] for c in curves])
-            # an update in which no seed finished an episode has no return: left out, so a
-            # task whose episodes all end together (Swimmer: 1,000 steps) still draws a line
-            seen = np.isfinite(ys).any(0)
-            x, ys = x[seen], ys[:, seen]
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                mean, std = np.nanmean(ys, 0), np.nanstd(ys, 0)
+            x, mean, std = mean_curve(r["curves"])
             ax.plot(x, mean, color=colours[m], label=m, lw=1.2)
             ax.fill_between(x, mean - std, mean + std, color=colours[m], alpha=0.2, lw=0)
         ax.set_title(task, fontsize=10)
