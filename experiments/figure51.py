@@ -136,18 +136,18 @@ def table(recs: dict[tuple[str, str], dict]) -> str:
 
 
 def mean_curve(curves: dict[str, list]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Env steps, mean and std over seeds of a record's training curves. An update in which no
-    seed finished an episode has no return and is left out, so a task whose episodes all end
-    together (Swimmer: every 1,000 steps) still draws a line."""
-    arrays = [np.array([(x, np.nan if y is None else y) for x, y in c], float)
-              for c in curves.values()]
-    n = min(len(c) for c in arrays)
-    x = arrays[0][:n, 0]
-    ys = np.stack([c[:n, 1] for c in arrays])
-    seen = np.isfinite(ys).any(0)
-    with warnings.catch_warnings():
+    """Env steps, mean and std over seeds of a record's training curves, each seed's last
+    return carried over the updates in which it finished no episode (as ``nervenet-jax plot``
+    draws a run), so a task whose episodes all end together (Swimmer) still draws a line."""
+    from nervenet_jax.plotting import curve
+
+    seeds = [curve([{"env_steps": x, "episode_return": y} for x, y in c], "episode_return")
+             for c in curves.values()]
+    n = min(len(x) for x, _ in seeds)
+    ys = np.stack([y[:n] for _, y in seeds])
+    with warnings.catch_warnings():  # updates before any seed's first episode are all-NaN
         warnings.simplefilter("ignore", RuntimeWarning)
-        return x[seen], np.nanmean(ys[:, seen], 0), np.nanstd(ys[:, seen], 0)
+        return seeds[0][0][:n], np.nanmean(ys, 0), np.nanstd(ys, 0)
 
 
 def plot(recs: dict[tuple[str, str], dict], out: Path) -> None:

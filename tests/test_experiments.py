@@ -454,14 +454,15 @@ def test_figure51_train_resumes_a_killed_pair_and_leaves_a_finished_one(tmp_path
     assert calls == []
 
 
-def test_figure51_curve_leaves_out_updates_with_no_finished_episode():
+def test_figure51_curve_carries_each_seeds_return_over_updates_with_no_episode():
     """Swimmer's episodes all end together every 1,000 steps: most updates have no return for
-    any seed. The mean curve keeps the updates some seed finished an episode in (averaging the
-    seeds that did), so the plot draws a line."""
+    any seed. Each seed's last return carries over them (as ``nervenet-jax plot`` does), so the
+    plot draws a line; before any seed's first episode there is nothing to draw."""
     fig = _script("figure51")
     curves = {"0": [[100, None], [200, 10.0], [300, None], [400, 30.0]],
               "1": [[100, None], [200, 20.0], [300, None], [400, None]]}
     x, mean, std = fig.mean_curve(curves)
-    np.testing.assert_array_equal(x, [200, 400])
-    np.testing.assert_allclose(mean, [15.0, 30.0])
-    np.testing.assert_allclose(std, [5.0, 0.0])
+    np.testing.assert_array_equal(x, [100, 200, 300, 400])
+    assert np.isnan(mean[0])
+    np.testing.assert_allclose(mean[1:], [15.0, 15.0, 25.0])
+    np.testing.assert_allclose(std[1:], [5.0, 5.0, 5.0])
