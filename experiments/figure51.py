@@ -33,6 +33,10 @@ import numpy as np
 TASKS = ("InvertedPendulumPaper", "InvertedDoublePendulum", "Reacher", "Swimmer", "HalfCheetah",
          "Hopper", "Walker2d", "Ant")
 MODELS = ("mlp", "treenet", "nervenet")
+# Figure 5.11: NerveNet's value variants (``nervenet`` is NerveNet-MLP, the default value head).
+VARIANTS = {"nervenet-1": {"model": "nervenet", "value": "shared"},
+            "nervenet-2": {"model": "nervenet", "value": "gnn"}}
+FIGURE511 = ("nervenet", "nervenet-1", "nervenet-2")
 RECIPE = dict(num_envs=32, unroll_length=64, num_minibatches=32, update_epochs=10,
               profile="faithful", checkpoint_every=10)
 RECORDS = Path("benchmarks/results/figure51")
@@ -44,6 +48,24 @@ def read_rows(path: Path) -> list[dict]:
     plain, packed = path / "metrics.jsonl", path / "metrics.jsonl.gz"
     text = plain.read_text() if plain.exists() else gzip.decompress(packed.read_bytes()).decode()
     return [json.loads(x) for x in text.splitlines() if x.strip()]
+
+
+def settings_of(name: str) -> dict:
+    """The config settings of a model name of the figures (a model, or a NerveNet variant)."""
+    if name in VARIANTS:
+        return dict(VARIANTS[name])
+    if name not in MODELS:
+        raise ValueError(f"unknown model {name!r}; known: {', '.join(MODELS + tuple(VARIANTS))}")
+    return {"model": name}
+
+
+def name_of(network: dict) -> str:
+    """The figures' name of a run's network block: ``nervenet-1`` / ``-2`` for the value
+    variants, else the model."""
+    for name, want in VARIANTS.items():
+        if all(network.get(k) == v for k, v in want.items()):
+            return name
+    return network["model"]
 
 
 def record_of(folder: Path, episodes: int = EVAL_EPISODES) -> dict:
@@ -62,7 +84,7 @@ def record_of(folder: Path, episodes: int = EVAL_EPISODES) -> dict:
         scored[str(s)] = evaluate.evaluate(policy, episodes, deterministic=True,
                                          seed=0)["reward_mean"]
     flat = cfg["config"]
-    return {"task": flat["env"]["name"], "model": flat["network"]["model"], "seeds": seeds,
+    return {"task": flat["env"]["name"], "model": name_of(flat["network"]), "seeds": seeds,
             "env_steps_per_seed": max(c[-1][0] for c in curves.values()),
             "device": summary["device"], "compile_s": summary["compile_s"],
             "wall_s": summary["wall_s"],
@@ -81,8 +103,8 @@ def train(task: str, model: str, steps: int, seeds: list[int], runs: Path) -> Pa
     from nervenet_jax.config import TrainConfig
 
     driver.use_compile_cache(driver.default_compile_cache())
-    config = TrainConfig.from_flat(env=task, model=model, total_steps=steps, seeds=tuple(seeds),
-                                   **RECIPE)
+    config = TrainConfig.from_flat(env=task, total_steps=steps, seeds=tuple(seeds),
+                                   **settings_of(model), **RECIPE)
     folder = runs / f"{model}-{task}"
     resume = driver.load_resume(folder, seeds) if checkpoint.seed_files(folder) else None
     done = min(int(ck.meta.get("env_steps") or 0) for ck in resume.values()) if resume else 0

@@ -5,7 +5,8 @@
 # PLAN centipede468: NerveNet trained on CentipedeFour, Six and Eight at once (3 seeds) by the
 # shipped CentipedeSix recipe until DEADLINE. Runs come back as runs-<plan>.tar.gz under $OUT,
 # bench records under $OUT/throughput/, the log as $OUT/<plan>.log.
-#   carry [".whls"]; DEADLINE (s from the start of the call, default 540).
+#   carry [".whls"]; DEADLINE (s from the start of the call, default 540); STEPS per body for
+# centipede468 (default 3e6).
 source experiments/device/setup.sh
 plan=${PLAN:-walkers}
 deadline=${DEADLINE:-540}
@@ -34,7 +35,7 @@ case "$plan" in
         left=$(( deadline - ($(date +%s) - start) - 25 ))
         timeout -s KILL "$left" python3 -m nervenet_jax.cli train \
             --env CentipedeFour,CentipedeSix,CentipedeEight --model nervenet --seeds 0,1,2 \
-            --total-steps 3e6 "${RECIPE[@]}" --directed-kinds lefthip,righthip,ankle \
+            --total-steps "${STEPS:-3e6}" "${RECIPE[@]}" --directed-kinds lefthip,righthip,ankle \
             --out "runs/nervenet-CentipedeFourSixEight" ;;
     *) echo "unknown PLAN $plan"; exit 2 ;;
 esac

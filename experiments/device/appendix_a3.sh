@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Device calls: appendix A.3's grid (experiments/appendix_a3.py): CentipedeSix NerveNet by the
+# shipped recipe for each propagation-step count in PROP_STEPS (default 1-6) and node-state size
+# in HIDDEN (default 32,64,128), STEPS per seed (default 3e6), 3 vmapped seeds per cell, PARALLEL
+# cells at a time sharing the card (default 3), until DEADLINE (s from the call's start, default
+# 550). Each finished cell is scored at once on the host's cores (C MuJoCo, EPISODES per body,
+# default 100; the policy on the CPU so the card stays with training). Runs live in RUNS
+# (default /tmp/runs/appendix_a3), which a held machine keeps from one call to the next: a
+# finished cell is not trained again, an unscored one is scored. Records come back under
+# $OUT/appendix_a3/, the runs as $OUT/appendix_a3-runs.tgz, the log as $OUT/appendix_a3.log.
+#   carry [".whls"] (and MuJoCo Warp installed by experiments/device/warp_setup.sh, if wanted).
+start=$(date +%s)
+source experiments/device/setup.sh
+export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the card
+deadline=${DEADLINE:-550}
+runs=${RUNS:-/tmp/runs/appendix_a3}
+mkdir -p "$runs" "$OUT/appendix_a3"
+score() {  # score one finished cell on the CPU
+    JAX_PLATFORMS=cpu timeout -s KILL "$1" python3 experiments/appendix_a3.py score "$2" \
+        --episodes "${EPISODES:-100}" --threads 4 --records "$runs/records" \
+        >> "$2.score.log" 2>&1
+}
+cell() {  # train one cell, then score it
+    local t=$1 h=$2 folder="$runs/t$1-h$2"
+    timeout -s KILL "$3" python3 experiments/appendix_a3.py train --prop-steps "$t" \
+        --hidden "$h" --steps "${STEPS:-3e6}" --runs "$runs" >> "$folder.log" 2>&1 || return
+    local left=$(( deadline - ($(date +%s) - start) - 20 ))
+    (( left > 10 )) && [ ! -f "$runs/records/t$t-h$h.json" ] && score "$left" "$folder"
+}
+{
+for t in $(echo "${PROP_STEPS:-1,2,3,4,5,6}" | tr , ' '); do
+    for h in $(echo "${HIDDEN:-32,64,128}" | tr , ' '); do
+        [ -f "$runs/records/t$t-h$h.json" ] && continue
+        while (( $(jobs -rp | wc -l) >= ${PARALLEL:-3} )); do wait -n; done
+        left=$(( deadline - ($(date +%s) - start) - 20 ))
+        (( left > 90 )) || break 2
+        echo "[$(date +%T)] T=$t H=$h"
+        cell "$t" "$h" "$left" &
+    done
+done
+wait
+for log in "$runs"/*.log; do
+    echo "== $log"; grep -v "Failed to import\|mujoco_warp" "$log" | tail -n 2
+done
+} 2>&1 | tee "$OUT/appendix_a3.log"
+cp "$runs"/records/*.json "$OUT/appendix_a3/" 2>/dev/null
+tar czf "$OUT/appendix_a3-runs.tgz" -C "$runs" --exclude='snapshots' . 2>/dev/null
+ls -la "$OUT"
