@@ -118,6 +118,7 @@ def table(recs: list[dict]) -> str:
     ts = sorted({r["prop_steps"] for r in recs})
     hs = sorted({r["hidden"] for r in recs})
     by = {(r["prop_steps"], r["hidden"]): r for r in recs}
+    most = max(r["episodes"] for r in recs)
     lines = ["| T | " + " | ".join(f"H = {h}: Six / Eight / Twenty" for h in hs) + " |",
              "|" + " --- |" * (1 + len(hs))]
     for t in ts:
@@ -125,7 +126,8 @@ def table(recs: list[dict]) -> str:
         for h in hs:
             r = by.get((t, h))
             cells.append("-" if r is None else " / ".join(
-                f"{r['reward_mean'][x]:,.0f}" for x in TARGETS))
+                f"{r['reward_mean'][x]:,.0f}" for x in TARGETS)
+                + ("" if r["episodes"] == most else f" ({r['episodes']} episodes)"))
         lines.append(f"| {t} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -2,10 +2,15 @@
 zero-shot on held-out bodies, every seed; one record per folder.
 
     python experiments/multitask.py checkpoints/nervenet/Walkers --zero-shot WalkerKangaroo
+    python experiments/multitask.py --beside CentipedeSix \
+        benchmarks/results/multitask/nervenet-CentipedeFourSixEight.json
 
 writes ``benchmarks/results/multitask/<model>-<folder name>.json``: per seed and body the mean
 reward of 100 episodes (``faithful`` physics, C MuJoCo, evaluation seed 0), and the means over
-seeds beside the paper's multi-task numbers.
+seeds beside the paper's multi-task numbers. ``--beside SOURCE`` prints, for records already
+written, a markdown table of each body's mean beside the single-body agents trained on
+SOURCE (NerveNet and MLP-Bind, their 100-episode cells in
+``benchmarks/results/zero_shot_<family>.json``).
 """
 
 from __future__ import annotations
@@ -56,6 +61,33 @@ def run_folder(folder: Path, zero_shot: list[str], episodes: int, seed: int) -> 
             "mean": means, "paper_multitask_nervenet": PAPER}
 
 
+def single_body_mean(cells: dict, column: str, source: str, target: str,
+                     episodes: int = 100) -> float | None:
+    """The mean over seeds of one zero-shot table cell (``None`` where none was measured)."""
+    prefix = f"{column}|{source}|{target}|seed"
+    vals = [c["reward_mean"] for k, c in cells.items()
+            if k.startswith(prefix) and k.endswith(f"|{episodes}")]
+    return float(np.mean(vals)) if vals else None
+
+
+def beside(rec: dict, cells: dict, source: str,
+           columns: tuple[str, ...] = ("NerveNet", "MLP-Bind")) -> str:
+    """Markdown: each body of a multi-body record (mean over its seeds) beside the agents
+    trained on ``source`` alone; the best of each row in bold."""
+    name = "+".join(b.replace("Centipede", "") for b in rec["trained_on"])
+    lines = [f"| body | {name} ({len(rec['seeds'])} seeds) | "
+             + " | ".join(f"{c} {source} alone" for c in columns) + " |",
+             "|" + " --- |" * (2 + len(columns))]
+    for body, mean in rec["mean"].items():
+        vals = [mean] + [single_body_mean(cells, c, source, body) for c in columns]
+        best = max(v for v in vals if v is not None)
+        text = ["-" if v is None else (f"**{v:,.1f}**" if v == best else f"{v:,.1f}")
+                for v in vals]
+        role = "trained on" if body in rec["trained_on"] else "zero-shot"
+        lines.append(f"| {body} ({role}) | " + " | ".join(text) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("folders", nargs="+", type=Path, help="folders of seed<k>/ checkpoints")
@@ -63,7 +95,15 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="evaluation seed")
     p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--beside", default="", metavar="SOURCE",
+                   help="print the records given as FOLDERS beside SOURCE's single-body agents")
     args = p.parse_args()
+    if args.beside:
+        family = "snake" if args.beside.startswith("Snake") else "centipede"
+        cells = json.loads(Path(f"benchmarks/results/zero_shot_{family}.json").read_text())
+        for path in args.folders:
+            print(beside(json.loads(path.read_text()), cells["cells"], args.beside))
+        return
     args.out.mkdir(parents=True, exist_ok=True)
     held_out = [x for x in args.zero_shot.split(",") if x]
     for folder in args.folders:

@@ -466,3 +466,91 @@ def test_figure51_curve_carries_each_seeds_return_over_updates_with_no_episode()
     assert np.isnan(mean[0])
     np.testing.assert_allclose(mean[1:], [15.0, 15.0, 25.0])
     np.testing.assert_allclose(std[1:], [5.0, 5.0, 5.0])
+
+
+def test_figure51_names_nervenets_value_variants_by_their_value_head(tmp_path, monkeypatch):
+    """Figure 5.11's NerveNet-1 (one GNN for policy and value) and NerveNet-2 (a second GNN
+    for the value) train as NerveNet with that value head, and a run's record names them back;
+    the default NerveNet (an MLP value) stays ``nervenet``."""
+    from nervenet_jax import driver
+
+    fig = _script("figure51")
+    calls = []
+    monkeypatch.setattr(driver, "use_compile_cache", lambda path: path)
+    monkeypatch.setattr(driver, "run_training", lambda config, folder, **kw: calls.append(
+        config) or {"seeds": {}})
+    for name, value in (("nervenet-1", "shared"), ("nervenet-2", "gnn"), ("nervenet", "mlp")):
+        fig.train("Reacher", name, 4096, [0], tmp_path)
+        net = calls.pop().network
+        assert (net.model, net.value) == ("nervenet", value)
+        assert fig.name_of({"model": "nervenet", "value": value}) == name
+    assert fig.name_of({"model": "mlp", "value": "mlp"}) == "mlp"
+    with pytest.raises(ValueError, match="unknown model"):
+        fig.settings_of("nervenet-3")
+
+
+def test_appendix_a3_cells_change_only_the_propagation_steps_and_node_size(tmp_path,
+                                                                           monkeypatch):
+    """Each grid cell is the shipped CentipedeSix recipe with T and H (the kind embedding H/2)
+    changed; a cell whose run finished is not trained again."""
+    from nervenet_jax import TrainConfig, driver
+
+    a3 = _script("appendix_a3")
+    ttw = _script("time_to_walk")
+    base = TrainConfig.from_flat(**ttw.RECIPES["centipede-six"])
+    calls = []
+    monkeypatch.setattr(driver, "use_compile_cache", lambda path: path)
+    monkeypatch.setattr(driver, "run_training", lambda config, folder, **kw: calls.append(
+        (config, folder)) or {"seeds": {}})
+    a3.train(5, 32, 100_000, tmp_path)
+    config, folder = calls.pop()
+    assert folder == tmp_path / "t5-h32"
+    assert (config.network.prop_steps, config.network.hidden, config.network.kind_embed) == (
+        5, 32, 16)
+    assert config.run.total_steps == 100_000
+    same = config.replace(prop_steps=2, hidden=64, kind_embed=32,
+                          total_steps=base.run.total_steps,
+                          checkpoint_every=base.run.checkpoint_every)
+    assert same == base
+    folder.mkdir()
+    (folder / "summary.json").write_text("{}")
+    a3.train(5, 32, 100_000, tmp_path)
+    assert calls == []
+
+
+def test_appendix_a3_table_lays_the_records_out_by_steps_and_size():
+    """Rows are propagation steps, columns node sizes; a missing cell is '-', a cell scored
+    over fewer episodes than the rest says how many."""
+    a3 = _script("appendix_a3")
+
+    def rec(t, h, six, eight, twenty, episodes=100):
+        return {"prop_steps": t, "hidden": h, "episodes": episodes,
+                "reward_mean": {"CentipedeSix": six, "CentipedeEight": eight,
+                                "CentipedeTwenty": twenty}}
+
+    recs = [rec(1, 32, 1000.0, 500.0, 100.0), rec(2, 64, 2000.0, 1500.0, 300.0, 50),
+            rec(1, 64, 1200.0, 700.0, 200.0)]
+    ts, hs, vals = a3.grid(recs, "CentipedeEight")
+    assert (ts, hs) == ([1, 2], [32, 64])
+    np.testing.assert_array_equal(vals, [[500.0, 700.0], [np.nan, 1500.0]])
+    lines = a3.table(recs).splitlines()
+    assert lines[2] == "| 1 | 1,000 / 500 / 100 | 1,200 / 700 / 200 |"
+    assert lines[3] == "| 2 | - | 2,000 / 1,500 / 300 (50 episodes) |"
+
+
+def test_multitask_beside_puts_each_body_next_to_the_single_body_agents():
+    """A multi-body record's means sit beside the single-body agents' zero-shot cells of the
+    same target (their seeds' mean, 100-episode cells only); '-' where none was measured, the
+    best of a row in bold."""
+    mt = _script("multitask")
+    rec = {"trained_on": ["CentipedeFour", "CentipedeSix"], "seeds": {"0": {}, "1": {}},
+           "mean": {"CentipedeSix": 3000.0, "CentipedeTen": 500.0}}
+    cells = {"NerveNet|CentipedeSix|CentipedeSix|seed0|100": {"reward_mean": 2000.0},
+             "NerveNet|CentipedeSix|CentipedeSix|seed3|100": {"reward_mean": 3000.0},
+             "NerveNet|CentipedeSix|CentipedeTen|seed0|100": {"reward_mean": 900.0},
+             "NerveNet|CentipedeSix|CentipedeTen|seed0|20": {"reward_mean": 1.0},
+             "MLP-Bind|CentipedeSix|CentipedeTen|seed0|100": {"reward_mean": 600.0}}
+    lines = mt.beside(rec, cells, "CentipedeSix").splitlines()
+    assert lines[0].startswith("| body | Four+Six (2 seeds) | NerveNet CentipedeSix alone")
+    assert lines[2] == "| CentipedeSix (trained on) | **3,000.0** | 2,500.0 | - |"
+    assert lines[3] == "| CentipedeTen (zero-shot) | 500.0 | **900.0** | 600.0 |"

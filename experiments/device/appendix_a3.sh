@@ -7,7 +7,7 @@
 # default 100; the policy on the CPU so the card stays with training). Runs live in RUNS
 # (default /tmp/runs/appendix_a3), which a held machine keeps from one call to the next: a
 # finished cell is not trained again, an unscored one is scored. Records come back under
-# $OUT/appendix_a3/, the runs as $OUT/appendix_a3-runs.tgz, the log as $OUT/appendix_a3.log.
+# $OUT/appendix_a3/, the runs' metrics as $OUT/appendix_a3-runs.tgz, the log as $OUT/appendix_a3.log.
 #   carry [".whls"] (and MuJoCo Warp installed by experiments/device/warp_setup.sh, if wanted).
 start=$(date +%s)
 source experiments/device/setup.sh
@@ -44,5 +44,6 @@ for log in "$runs"/*.log; do
 done
 } 2>&1 | tee "$OUT/appendix_a3.log"
 cp "$runs"/records/*.json "$OUT/appendix_a3/" 2>/dev/null
-tar czf "$OUT/appendix_a3-runs.tgz" -C "$runs" --exclude='snapshots' . 2>/dev/null
+# metrics, configs, summaries and logs (the checkpoints stay: the records are scored here)
+tar czf "$OUT/appendix_a3-runs.tgz" -C "$runs" --exclude='snapshots' --exclude='*.npz' . 2>/dev/null
 ls -la "$OUT"
