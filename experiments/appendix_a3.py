@@ -13,7 +13,9 @@ every seed of a run on CentipedeSix (its own body), CentipedeEight and Centipede
 (zero-shot: the same weights on the larger graph), ``--episodes`` episodes each under `faithful`
 physics on C MuJoCo, evaluation seed 0, and writes
 ``benchmarks/results/appendix_a3/t<T>-h<H>.json``: the config, each seed's final training
-return and reward per body, the means over seeds. ``table`` draws the grid of means.
+return and reward per body, the means over seeds. ``table`` draws the grid of means
+(``docs/appendix_a3.png``) and writes it as markdown between the ``<!-- appendix-a3 -->``
+markers of ``docs/results.md``.
 """
 
 from __future__ import annotations
@@ -132,6 +134,17 @@ def table(recs: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def write_block(doc: Path, block: str, tag: str = "appendix-a3") -> bool:
+    """Put ``block`` between ``doc``'s ``<!-- tag -->`` markers; ``False`` where it has none."""
+    start, end = f"<!-- {tag} -->", f"<!-- /{tag} -->"
+    text = doc.read_text() if doc.exists() else ""
+    if start not in text or end not in text:
+        return False
+    doc.write_text(text[:text.index(start) + len(start)] + "\n" + block + "\n"
+                   + text[text.index(end):])
+    return True
+
+
 def plot(recs: list[dict], out: Path) -> None:
     """One heat map per body: mean reward over seeds by propagation steps and hidden size."""
     import matplotlib
@@ -173,6 +186,8 @@ def main() -> None:
     s.add_argument("--threads", type=int, default=None)
     g = sub.add_parser("table", help="the records -> a markdown grid and a heat map")
     g.add_argument("--out", type=Path, default=Path("docs/appendix_a3.png"))
+    g.add_argument("--docs", type=Path, default=Path("docs/results.md"),
+                   help="the markdown file whose <!-- appendix-a3 --> block takes the table")
     for q in (s, g):
         q.add_argument("--records", type=Path, default=RECORDS)
     args = p.parse_args()
@@ -190,7 +205,9 @@ def main() -> None:
     else:
         recs = load_records(args.records)
         plot(recs, args.out)
-        print(table(recs))
+        block = table(recs)
+        write_block(args.docs, block)
+        print(block)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@
     python experiments/figure51.py train --tasks InvertedPendulumPaper,Reacher --steps 1e6
     python experiments/figure51.py record runs/figure51/nervenet-Reacher   # a run made elsewhere
     python experiments/figure51.py plot    # the records -> docs/figure51.png and a table
+    python experiments/figure51.py train --tasks Reacher --models nervenet-1,nervenet-2
+    python experiments/figure51.py plot --figure 5.11   # NerveNet-MLP / -1 / -2: docs/figure511.png
 
 ``train`` trains each (task, model) with its seeds in one program (``driver.run_training``,
 runs under ``runs/figure51/<model>-<task>``) by the paper's recipe (Table A.1: 2,048 steps per
@@ -37,6 +39,7 @@ MODELS = ("mlp", "treenet", "nervenet")
 VARIANTS = {"nervenet-1": {"model": "nervenet", "value": "shared"},
             "nervenet-2": {"model": "nervenet", "value": "gnn"}}
 FIGURE511 = ("nervenet", "nervenet-1", "nervenet-2")
+LABELS = {"nervenet": "NerveNet-MLP", "nervenet-1": "NerveNet-1", "nervenet-2": "NerveNet-2"}
 RECIPE = dict(num_envs=32, unroll_length=64, num_minibatches=32, update_epochs=10,
               profile="faithful", checkpoint_every=10)
 RECORDS = Path("benchmarks/results/figure51")
@@ -137,18 +140,19 @@ def load_records(folder: Path) -> dict[tuple[str, str], dict]:
     return {(r["task"], r["model"]): r for r in recs}
 
 
-def table(recs: dict[tuple[str, str], dict]) -> str:
+def table(recs: dict[tuple[str, str], dict], models: tuple[str, ...] = MODELS) -> str:
     """Markdown: per task and model, the seeds' mean final training return (+- std over seeds)
     and the deterministic evaluation's mean."""
+    label = (lambda m: LABELS[m]) if models == FIGURE511 else str
     head = "| task | steps per seed | " + " | ".join(
-        f"{m} (train / eval)" for m in MODELS) + " |"
-    lines = [head, "|" + " --- |" * (2 + len(MODELS))]
+        f"{label(m)} (train / eval)" for m in models) + " |"
+    lines = [head, "|" + " --- |" * (2 + len(models))]
     for task in TASKS:
-        row = [r for (t, _), r in recs.items() if t == task]
+        row = [r for (t, m), r in recs.items() if t == task and m in models]
         if not row:
             continue
         cells = []
-        for m in MODELS:
+        for m in models:
             r = recs.get((task, m))
             cells.append("-" if r is None else f"{r['final_return_mean']:.1f} +- "
                          f"{r['final_return_std']:.1f} / {r['eval_return_mean']:.1f}")
@@ -172,25 +176,27 @@ def mean_curve(curves: dict[str, list]) -> tuple[np.ndarray, np.ndarray, np.ndar
         return seeds[0][0][:n], np.nanmean(ys, 0), np.nanstd(ys, 0)
 
 
-def plot(recs: dict[tuple[str, str], dict], out: Path) -> None:
+def plot(recs: dict[tuple[str, str], dict], out: Path, models: tuple[str, ...] = MODELS) -> None:
     """One panel per task: each model's mean training curve over seeds, +- one std."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tasks = [t for t in TASKS if any(k[0] == t for k in recs)]
+    tasks = [t for t in TASKS if any(k[0] == t and k[1] in models for k in recs)]
     cols = min(4, len(tasks))
     rows = -(-len(tasks) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
-    colours = {"mlp": "tab:blue", "treenet": "tab:green", "nervenet": "tab:red"}
+    colours = {"mlp": "tab:blue", "treenet": "tab:green", "nervenet": "tab:red",
+               "nervenet-1": "tab:purple", "nervenet-2": "tab:orange"}
     for ax, task in zip(axes.flat, tasks):
-        for m in MODELS:
+        for m in models:
             r = recs.get((task, m))
             if r is None:
                 continue
             x, mean, std = mean_curve(r["curves"])
-            ax.plot(x, mean, color=colours[m], label=m, lw=1.2)
+            ax.plot(x, mean, color=colours[m], lw=1.2,
+                    label=LABELS[m] if models == FIGURE511 else m)
             ax.fill_between(x, mean - std, mean + std, color=colours[m], alpha=0.2, lw=0)
         ax.set_title(task, fontsize=10)
         ax.set_xlabel("env steps")
@@ -215,7 +221,10 @@ def main() -> None:
     r = sub.add_parser("record", help="write the records of finished run folders")
     r.add_argument("folders", nargs="+", type=Path)
     g = sub.add_parser("plot", help="the records -> a figure and a markdown table")
-    g.add_argument("--out", type=Path, default=Path("docs/figure51.png"))
+    g.add_argument("--figure", choices=("5.1", "5.11"), default="5.1",
+                   help="5.1: MLP, TreeNet, NerveNet; 5.11: NerveNet's value variants")
+    g.add_argument("--out", type=Path, default=None,
+                   help="default docs/figure51.png or docs/figure511.png")
     for q in (t, r, g):
         q.add_argument("--records", type=Path, default=RECORDS)
     args = p.parse_args()
@@ -230,8 +239,10 @@ def main() -> None:
             print(write(record_of(folder), args.records))
     else:
         recs = load_records(args.records)
-        plot(recs, args.out)
-        print(table(recs))
+        models = MODELS if args.figure == "5.1" else FIGURE511
+        out = args.out or Path(f"docs/figure{args.figure.replace('.', '')}.png")
+        plot(recs, out, models)
+        print(table(recs, models))
 
 
 if __name__ == "__main__":
