@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Device calls: appendix A.3's grid (experiments/appendix_a3.py): CentipedeSix NerveNet by the
 # shipped recipe for each propagation-step count in PROP_STEPS (default 1-6) and node-state size
-# in HIDDEN (default 32,64,128), STEPS per seed (default 3e6), 3 vmapped seeds per cell, PARALLEL
-# cells at a time sharing the card (default 3), until DEADLINE (s from the call's start, default
-# 550). Each finished cell is scored at once on the host's cores (C MuJoCo, EPISODES per body,
-# default 100; the policy on the CPU so the card stays with training). Runs live in RUNS
-# (default /tmp/runs/appendix_a3), which a held machine keeps from one call to the next: a
-# finished cell is not trained again, an unscored one is scored. Records come back under
-# $OUT/appendix_a3/, the runs' metrics as $OUT/appendix_a3-runs.tgz, the log as $OUT/appendix_a3.log.
+# in HIDDEN (default 32,64,128), STEPS per seed (default 3e6), 3 vmapped seeds per cell,
+# PARALLEL cells at a time sharing the card (default 2: on one H100, four at once took about
+# twice as long each), until DEADLINE (s from the call's start, default 550). Each finished
+# cell is scored at once on the host's cores beside the training (C MuJoCo, EPISODES per body,
+# default 100, the policy on the CPU). Runs live in RUNS (default /tmp/runs/appendix_a3), which
+# a held machine keeps from one call to the next: a finished cell is not trained again, an
+# unscored one is scored. Records come back under $OUT/appendix_a3/, the runs' metrics as
+# $OUT/appendix_a3-runs.tgz, the log as $OUT/appendix_a3.log.
 #   carry [".whls"] (and MuJoCo Warp installed by experiments/device/warp_setup.sh, if wanted).
 start=$(date +%s)
 source experiments/device/setup.sh
@@ -20,18 +21,20 @@ score() {  # score one finished cell on the CPU
         --episodes "${EPISODES:-100}" --threads 4 --records "$runs/records" \
         >> "$2.score.log" 2>&1
 }
-cell() {  # train one cell, then score it
+cell() {  # train one cell, then score it in the background (the slot goes to the next cell)
     local t=$1 h=$2 folder="$runs/t$1-h$2"
     timeout -s KILL "$3" python3 experiments/appendix_a3.py train --prop-steps "$t" \
         --hidden "$h" --steps "${STEPS:-3e6}" --runs "$runs" >> "$folder.log" 2>&1 || return
     local left=$(( deadline - ($(date +%s) - start) - 20 ))
-    (( left > 10 )) && [ ! -f "$runs/records/t$t-h$h.json" ] && score "$left" "$folder"
+    if (( left > 10 )) && [ ! -f "$runs/records/t$t-h$h.json" ]; then
+        score "$left" "$folder" &
+    fi
 }
 {
 for t in $(echo "${PROP_STEPS:-1,2,3,4,5,6}" | tr , ' '); do
     for h in $(echo "${HIDDEN:-32,64,128}" | tr , ' '); do
         [ -f "$runs/records/t$t-h$h.json" ] && continue
-        while (( $(jobs -rp | wc -l) >= ${PARALLEL:-3} )); do wait -n; done
+        while (( $(jobs -rp | wc -l) >= ${PARALLEL:-2} )); do wait -n; done
         left=$(( deadline - ($(date +%s) - start) - 20 ))
         (( left > 90 )) || break 2
         echo "[$(date +%T)] T=$t H=$h"
@@ -39,6 +42,7 @@ for t in $(echo "${PROP_STEPS:-1,2,3,4,5,6}" | tr , ' '); do
     done
 done
 wait
+while pgrep -f "appendix_a3.py score" > /dev/null; do sleep 5; done  # each has its deadline
 for log in "$runs"/*.log; do
     echo "== $log"; grep -v "Failed to import\|mujoco_warp" "$log" | tail -n 2
 done
