@@ -134,17 +134,6 @@ def table(recs: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_block(doc: Path, block: str, tag: str = "appendix-a3") -> bool:
-    """Put ``block`` between ``doc``'s ``<!-- tag -->`` markers; ``False`` where it has none."""
-    start, end = f"<!-- {tag} -->", f"<!-- /{tag} -->"
-    text = doc.read_text() if doc.exists() else ""
-    if start not in text or end not in text:
-        return False
-    doc.write_text(text[:text.index(start) + len(start)] + "\n" + block + "\n"
-                   + text[text.index(end):])
-    return True
-
-
 def plot(recs: list[dict], out: Path) -> None:
     """One heat map per body: mean reward over seeds by propagation steps and hidden size."""
     import matplotlib
@@ -206,7 +195,10 @@ def main() -> None:
         recs = load_records(args.records)
         plot(recs, args.out)
         block = table(recs)
-        write_block(args.docs, block)
+        sys.path.insert(0, str(Path(__file__).parent))
+        from figure51 import write_block
+
+        write_block(args.docs, block, "appendix-a3")
         print(block)
 
 

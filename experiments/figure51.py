@@ -161,6 +161,17 @@ def table(recs: dict[tuple[str, str], dict], models: tuple[str, ...] = MODELS) -
     return "\n".join(lines)
 
 
+def write_block(doc: Path, block: str, tag: str) -> bool:
+    """Put ``block`` between ``doc``'s ``<!-- tag -->`` markers; ``False`` where it has none."""
+    start, end = f"<!-- {tag} -->", f"<!-- /{tag} -->"
+    text = doc.read_text() if doc.exists() else ""
+    if start not in text or end not in text:
+        return False
+    doc.write_text(text[:text.index(start) + len(start)] + "\n" + block + "\n"
+                   + text[text.index(end):])
+    return True
+
+
 def mean_curve(curves: dict[str, list]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Env steps, mean and std over seeds of a record's training curves, each seed's last
     return carried over the updates in which it finished no episode (as ``nervenet-jax plot``
@@ -225,6 +236,8 @@ def main() -> None:
                    help="5.1: MLP, TreeNet, NerveNet; 5.11: NerveNet's value variants")
     g.add_argument("--out", type=Path, default=None,
                    help="default docs/figure51.png or docs/figure511.png")
+    g.add_argument("--docs", type=Path, default=Path("docs/results.md"),
+                   help="the markdown file whose <!-- figure-51 --> (-511) block takes the table")
     for q in (t, r, g):
         q.add_argument("--records", type=Path, default=RECORDS)
     args = p.parse_args()
@@ -242,7 +255,9 @@ def main() -> None:
         models = MODELS if args.figure == "5.1" else FIGURE511
         out = args.out or Path(f"docs/figure{args.figure.replace('.', '')}.png")
         plot(recs, out, models)
-        print(table(recs, models))
+        block = table(recs, models)
+        write_block(args.docs, block, f"figure-{args.figure.replace('.', '')}")
+        print(block)
 
 
 if __name__ == "__main__":

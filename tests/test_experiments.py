@@ -556,10 +556,10 @@ def test_multitask_beside_puts_each_body_next_to_the_single_body_agents():
     assert lines[3] == "| CentipedeTen (zero-shot) | 500.0 | **900.0** | 600.0 |"
 
 
-def test_appendix_a3_table_replaces_only_its_marked_block(tmp_path):
-    a3 = _script("appendix_a3")
+def test_figure_tables_replace_only_their_marked_block(tmp_path):
+    fig = _script("figure51")
     doc = tmp_path / "results.md"
     doc.write_text("intro\n<!-- appendix-a3 -->\nold\n<!-- /appendix-a3 -->\noutro\n")
-    assert a3.write_block(doc, "| new |")
+    assert fig.write_block(doc, "| new |", "appendix-a3")
     assert doc.read_text() == "intro\n<!-- appendix-a3 -->\n| new |\n<!-- /appendix-a3 -->\noutro\n"
-    assert not a3.write_block(tmp_path / "other.md", "| new |")
+    assert not fig.write_block(tmp_path / "other.md", "| new |", "appendix-a3")
