@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import os
 import re
 
 import jax
@@ -677,8 +678,13 @@ def test_shipped_checkpoints_are_listed_and_drive_a_larger_body(root, capsys):
             cfg = TrainConfig.from_dict(meta["config"])
             # nervenet-undirected/ holds nervenet agents, mlp-sharing/ mlp-sharing ones
             assert cfg.network.model in (model, model.split("-")[0]), f
-            # a folder of one body is named by it; one of several bodies by their set
-            assert cfg.env.name == env or (cfg.env.multi and env == "Walkers"), f
+            # a folder of one body is named by it; one of several bodies by their set: Walkers
+            # for the five walkers, else the family once and each body's size
+            # (CentipedeFourSixEight)
+            names = list(cfg.env.names)
+            prefix = os.path.commonprefix(names)
+            set_name = prefix + "".join(n[len(prefix):] for n in names)
+            assert cfg.env.name == env or (cfg.env.multi and env in ("Walkers", set_name)), f
             assert f.parent.name == f"seed{meta['seed']}", f
             path = f.relative_to(root).as_posix()
             if path in own:
