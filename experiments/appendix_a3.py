@@ -14,7 +14,7 @@ every seed of a run on CentipedeSix (its own body), CentipedeEight and Centipede
 physics on C MuJoCo, evaluation seed 0, and writes
 ``benchmarks/results/appendix_a3/t<T>-h<H>.json``: the config, each seed's final training
 return and reward per body, the means over seeds. ``table`` draws the grid of means
-(``docs/appendix_a3.png``) and writes it as markdown between the ``<!-- appendix-a3 -->``
+(``docs/appendix_a3.png``) and writes it as markdown between the ``<!-- appendix:A.3 -->``
 markers of ``docs/results.md``.
 """
 
@@ -28,18 +28,18 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))  # the sibling scripts this one builds on
+
 RECORDS = Path("benchmarks/results/appendix_a3")
 TARGETS = ("CentipedeSix", "CentipedeEight", "CentipedeTwenty")
 
 
 def recipe(prop_steps: int, hidden: int, steps: int) -> dict:
     """The flags of one grid cell: the shipped CentipedeSix recipe with T and H changed."""
-    sys.path.insert(0, str(Path(__file__).parent))
     from time_to_walk import RECIPES
 
-    flags = dict(RECIPES["centipede-six"], prop_steps=prop_steps, hidden=hidden,
-                 kind_embed=hidden // 2, total_steps=steps, checkpoint_every=100)
-    return flags
+    return dict(RECIPES["centipede-six"], prop_steps=prop_steps, hidden=hidden,
+                kind_embed=hidden // 2, total_steps=steps, checkpoint_every=100)
 
 
 def cell_name(prop_steps: int, hidden: int) -> str:
@@ -67,10 +67,8 @@ def train(prop_steps: int, hidden: int, steps: int, runs: Path) -> Path:
 
 def score(folder: Path, episodes: int, threads: int | None = None) -> dict:
     """The record of one finished grid run: each seed on each of ``TARGETS``."""
-    from nervenet_jax import checkpoint, driver, evaluate
-
-    sys.path.insert(0, str(Path(__file__).parent))
     from figure51 import read_rows
+    from nervenet_jax import checkpoint, driver, evaluate
 
     cfg = json.loads((folder / "config.json").read_text())
     summary = json.loads((folder / "summary.json").read_text())
@@ -88,8 +86,7 @@ def score(folder: Path, episodes: int, threads: int | None = None) -> dict:
                 policy, episodes, seed=0, backend="mujoco", threads=threads)["reward_mean"]
     return {"prop_steps": net["prop_steps"], "hidden": net["hidden"],
             "kind_embed": net["kind_embed"], "seeds": seeds,
-            "env_steps_per_seed": summary.get("env_steps_per_seed")
-            or max(int(r["env_steps"]) for r in read_rows(folder / f"seed{seeds[0]}")),
+            "env_steps_per_seed": summary["env_steps_per_seed"],
             "device": summary["device"], "compile_s": summary["compile_s"],
             "wall_s": summary["wall_s"], "config": cfg["config"],
             "final_return": final, "episodes": episodes,
@@ -176,7 +173,7 @@ def main() -> None:
     g = sub.add_parser("table", help="the records -> a markdown grid and a heat map")
     g.add_argument("--out", type=Path, default=Path("docs/appendix_a3.png"))
     g.add_argument("--docs", type=Path, default=Path("docs/results.md"),
-                   help="the markdown file whose <!-- appendix-a3 --> block takes the table")
+                   help="the markdown file whose <!-- appendix:A.3 --> block takes the table")
     for q in (s, g):
         q.add_argument("--records", type=Path, default=RECORDS)
     args = p.parse_args()
@@ -195,10 +192,10 @@ def main() -> None:
         recs = load_records(args.records)
         plot(recs, args.out)
         block = table(recs)
-        sys.path.insert(0, str(Path(__file__).parent))
-        from figure51 import write_block
+        from zero_shot import write_block
 
-        write_block(args.docs, block, "appendix-a3")
+        write_block(args.docs, "A.3", f"<!-- appendix:A.3 -->\n{block}\n<!-- /appendix:A.3 -->",
+                    tag="appendix")
         print(block)
 
 

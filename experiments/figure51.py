@@ -161,17 +161,6 @@ def table(recs: dict[tuple[str, str], dict], models: tuple[str, ...] = MODELS) -
     return "\n".join(lines)
 
 
-def write_block(doc: Path, block: str, tag: str) -> bool:
-    """Put ``block`` between ``doc``'s ``<!-- tag -->`` markers; ``False`` where it has none."""
-    start, end = f"<!-- {tag} -->", f"<!-- /{tag} -->"
-    text = doc.read_text() if doc.exists() else ""
-    if start not in text or end not in text:
-        return False
-    doc.write_text(text[:text.index(start) + len(start)] + "\n" + block + "\n"
-                   + text[text.index(end):])
-    return True
-
-
 def mean_curve(curves: dict[str, list]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Env steps, mean and std over seeds of a record's training curves, each seed's last
     return carried over the updates in which it finished no episode (as ``nervenet-jax plot``
@@ -237,7 +226,7 @@ def main() -> None:
     g.add_argument("--out", type=Path, default=None,
                    help="default docs/figure51.png or docs/figure511.png")
     g.add_argument("--docs", type=Path, default=Path("docs/results.md"),
-                   help="the markdown file whose <!-- figure-51 --> (-511) block takes the table")
+                   help="the markdown file whose <!-- figure:5.1 --> (5.11) block takes the table")
     for q in (t, r, g):
         q.add_argument("--records", type=Path, default=RECORDS)
     args = p.parse_args()
@@ -256,7 +245,11 @@ def main() -> None:
         out = args.out or Path(f"docs/figure{args.figure.replace('.', '')}.png")
         plot(recs, out, models)
         block = table(recs, models)
-        write_block(args.docs, block, f"figure-{args.figure.replace('.', '')}")
+        sys.path.insert(0, str(Path(__file__).parent))
+        from zero_shot import write_block
+
+        write_block(args.docs, args.figure, f"<!-- figure:{args.figure} -->\n{block}\n"
+                    f"<!-- /figure:{args.figure} -->", tag="figure")
         print(block)
 
 

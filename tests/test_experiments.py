@@ -556,10 +556,29 @@ def test_multitask_beside_puts_each_body_next_to_the_single_body_agents():
     assert lines[3] == "| CentipedeTen (zero-shot) | 500.0 | **900.0** | 600.0 |"
 
 
-def test_figure_tables_replace_only_their_marked_block(tmp_path):
+def test_figure51_plot_writes_its_table_into_its_marked_block_only(tmp_path, monkeypatch):
+    """``figure51.py plot`` draws the records and puts the table between the figure's own
+    markers of the docs file (through ``zero_shot.write_block``), leaving the rest as it was."""
+    import json
+    import sys
+
     fig = _script("figure51")
+    records = tmp_path / "records"
+    records.mkdir()
+    curves = {"0": [[2048, 10.0], [4096, 20.0]], "1": [[2048, 12.0], [4096, 22.0]]}
+    (records / "nervenet-1-Reacher.json").write_text(json.dumps(
+        {"task": "Reacher", "model": "nervenet-1", "curves": curves, "env_steps_per_seed": 4096,
+         "final_return_mean": 21.0, "final_return_std": 1.0, "eval_return_mean": 19.5}))
     doc = tmp_path / "results.md"
-    doc.write_text("intro\n<!-- appendix-a3 -->\nold\n<!-- /appendix-a3 -->\noutro\n")
-    assert fig.write_block(doc, "| new |", "appendix-a3")
-    assert doc.read_text() == "intro\n<!-- appendix-a3 -->\n| new |\n<!-- /appendix-a3 -->\noutro\n"
-    assert not fig.write_block(tmp_path / "other.md", "| new |", "appendix-a3")
+    doc.write_text("intro\n<!-- figure:5.11 -->\nold\n<!-- /figure:5.11 -->\n"
+                   "<!-- figure:5.1 -->\nkeep\n<!-- /figure:5.1 -->\noutro\n")
+    monkeypatch.setattr(sys, "argv", ["figure51.py", "plot", "--figure", "5.11", "--records",
+                                      str(records), "--out", str(tmp_path / "f.png"),
+                                      "--docs", str(doc)])
+    fig.main()
+    text = doc.read_text()
+    assert text.startswith("intro\n<!-- figure:5.11 -->\n| task |") and "old" not in text
+    assert "| Reacher | 0.0041M | - | 21.0 +- 1.0 / 19.5 | - |" in text
+    assert text.endswith("<!-- /figure:5.11 -->\n<!-- figure:5.1 -->\nkeep\n"
+                         "<!-- /figure:5.1 -->\noutro\n")
+    assert (tmp_path / "f.png").stat().st_size > 0
