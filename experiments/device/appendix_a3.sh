@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # Device calls: appendix A.3's grid (experiments/appendix_a3.py): CentipedeSix NerveNet by the
 # shipped recipe for each propagation-step count in PROP_STEPS (default 1-6) and node-state size
-# in HIDDEN (default 32,64,128), STEPS per seed (default 3e6), 3 vmapped seeds per cell,
-# PARALLEL cells at a time sharing the card (default 2: on one H100, four at once took about
-# twice as long each), until DEADLINE (s from the call's start, default 550). Each finished
-# cell is scored at once on the host's cores beside the training (C MuJoCo, EPISODES per body,
-# default 100, the policy on the CPU). Runs live in RUNS (default /tmp/runs/appendix_a3), which
-# a held machine keeps from one call to the next: a finished cell is not trained again, an
-# unscored one is scored. Records come back under $OUT/appendix_a3/, the runs' metrics as
-# $OUT/appendix_a3-runs.tgz, the log as $OUT/appendix_a3.log.
+# in HIDDEN (default 32,64,128), or the cells named in CELLS (T:H,T:H,...), STEPS per seed
+# (default 3e6), 3 vmapped seeds per cell, PARALLEL cells at a time sharing the card (default 2;
+# on one H100 four at once took about twice as long each), a cell started while more than
+# MIN_LEFT s (default 90) remain before DEADLINE (s from the call's start, default 550). Each
+# finished cell is scored at once on the host's cores beside the training (C MuJoCo, EPISODES
+# per body, default 100, the policy on the CPU). Runs live in RUNS (default
+# /tmp/runs/appendix_a3), which a held machine keeps from one call to the next: a finished cell
+# is not trained again, an unscored one is scored. Records come back under $OUT/appendix_a3/,
+# the runs' metrics as $OUT/appendix_a3-runs.tgz, each cell left unscored with its final
+# checkpoints as $OUT/appendix_a3-unscored-<cell>.tgz.aa, .ab, ... (cat them), the log as
+# $OUT/appendix_a3.log.
 #   carry [".whls"] (and MuJoCo Warp installed by experiments/device/warp_setup.sh, if wanted).
 start=$(date +%s)
 source experiments/device/setup.sh
@@ -31,15 +34,20 @@ cell() {  # train one cell, then score it in the background (the slot goes to th
     fi
 }
 {
-for t in $(echo "${PROP_STEPS:-1,2,3,4,5,6}" | tr , ' '); do
-    for h in $(echo "${HIDDEN:-32,64,128}" | tr , ' '); do
-        [ -f "$runs/records/t$t-h$h.json" ] && continue
-        while (( $(jobs -rp | wc -l) >= ${PARALLEL:-2} )); do wait -n; done
-        left=$(( deadline - ($(date +%s) - start) - 20 ))
-        (( left > 90 )) || break 2
-        echo "[$(date +%T)] T=$t H=$h"
-        cell "$t" "$h" "$left" &
+cells=${CELLS:-}
+if [ -z "$cells" ]; then
+    for t in $(echo "${PROP_STEPS:-1,2,3,4,5,6}" | tr , ' '); do
+        for h in $(echo "${HIDDEN:-32,64,128}" | tr , ' '); do cells+="$t:$h,"; done
     done
+fi
+for th in $(echo "$cells" | tr , ' '); do
+    t=${th%:*} h=${th#*:}
+    [ -f "$runs/records/t$t-h$h.json" ] && continue
+    while (( $(jobs -rp | wc -l) >= ${PARALLEL:-2} )); do wait -n; done
+    left=$(( deadline - ($(date +%s) - start) - 20 ))
+    (( left > ${MIN_LEFT:-90} )) || break
+    echo "[$(date +%T)] T=$t H=$h"
+    cell "$t" "$h" "$left" &
 done
 wait
 while pgrep -f "appendix_a3.py score" > /dev/null; do sleep 5; done  # each has its deadline
@@ -50,4 +58,12 @@ done
 cp "$runs"/records/*.json "$OUT/appendix_a3/" 2>/dev/null
 # metrics, configs, summaries and logs (the checkpoints stay: the records are scored here)
 tar czf "$OUT/appendix_a3-runs.tgz" -C "$runs" --exclude='snapshots' --exclude='*.npz' . 2>/dev/null
+# the final checkpoints of cells trained but not scored within the deadline, to score elsewhere
+unscored=()
+for f in "$runs"/t*-h*/summary.json; do
+    c=$(basename "$(dirname "$f")"); [ -f "$runs/records/$c.json" ] || unscored+=("$c")
+done
+for c in "${unscored[@]}"; do  # 8 MB parts: each stays under the limit on a returned file
+    tar czf - -C "$runs" --exclude='snapshots' "$c" | split -b 8M - "$OUT/appendix_a3-unscored-$c.tgz."
+done
 ls -la "$OUT"
