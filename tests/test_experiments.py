@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import subprocess
 import sys
 import tarfile
 from pathlib import Path
@@ -582,3 +583,11 @@ def test_figure51_plot_writes_its_table_into_its_marked_block_only(tmp_path, mon
     assert text.endswith("<!-- /figure:5.11 -->\n<!-- figure:5.1 -->\nkeep\n"
                          "<!-- /figure:5.1 -->\noutro\n")
     assert (tmp_path / "f.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("script", sorted((ROOT / "experiments" / "device").glob("*.sh")),
+                         ids=lambda p: p.name)
+def test_device_scripts_parse(script):
+    """Each device script is valid bash (a syntax error would only show on a lent machine)."""
+    done = subprocess.run(["bash", "-n", str(script)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
