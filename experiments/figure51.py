@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))  # zero_shot, the sibling script it writes through
+
 TASKS = ("InvertedPendulumPaper", "InvertedDoublePendulum", "Reacher", "Swimmer", "HalfCheetah",
          "Hopper", "Walker2d", "Ant")
 MODELS = ("mlp", "treenet", "nervenet")
@@ -245,7 +247,6 @@ def main() -> None:
         out = args.out or Path(f"docs/figure{args.figure.replace('.', '')}.png")
         plot(recs, out, models)
         block = table(recs, models)
-        sys.path.insert(0, str(Path(__file__).parent))
         from zero_shot import write_block
 
         write_block(args.docs, args.figure, f"<!-- figure:{args.figure} -->\n{block}\n"

@@ -560,9 +560,6 @@ def test_multitask_beside_puts_each_body_next_to_the_single_body_agents():
 def test_figure51_plot_writes_its_table_into_its_marked_block_only(tmp_path, monkeypatch):
     """``figure51.py plot`` draws the records and puts the table between the figure's own
     markers of the docs file (through ``zero_shot.write_block``), leaving the rest as it was."""
-    import json
-    import sys
-
     fig = _script("figure51")
     records = tmp_path / "records"
     records.mkdir()
