@@ -17,6 +17,9 @@
 # (STAGE=2 also runs tests/test_warp.py beside the jobs, for at most TEST_S s, into
 # $OUT/test_warp.log); without STAGE the jobs use MJX's JAX step. carry [".whls"] (STAGE=2:
 # [".warp2", ".whls"], checkpoints/ and benchmarks/ parked outside the tree).
+# RANDOMIZE (e.g. mass=0.75:1.25,gear=0.8:1.2,friction=0.5:1.5) trains new runs under domain
+# randomisation (MJX's JAX step: Warp does not take batched model fields). A fresh machine
+# unpacks runs carried in .wruns/ (an earlier call's runs.tgz.NN parts) into RUNS and goes on.
 set -o pipefail
 start=$(date +%s)
 if [ -n "${STAGE:-}" ]; then
@@ -30,6 +33,9 @@ deadline=${DEADLINE:-550}
 runs=${RUNS:-/tmp/runs}
 steps=${STEPS:-5e6}
 mkdir -p "$runs"
+if compgen -G ".wruns/runs.tgz.*" > /dev/null && [ ! -e "$runs/.carried" ]; then
+    cat .wruns/runs.tgz.* | tar xzf - -C "$runs" && touch "$runs/.carried" && echo "carried in runs"
+fi
 WALKERS=WalkerHalfHumanoid,WalkerHopper,WalkerOstrich,WalkerWolf,WalkerHorse
 PPO=(--num-envs 256 --unroll-length 8 --num-minibatches 8 --update-epochs 4 --profile fast
      --reset-pool 256 --checkpoint-every 20 --no-progress --seeds 0,1,2 --total-steps "$steps")
@@ -58,6 +64,7 @@ for job in ${JOBS:-}; do
         args=(--resume "$run" --no-progress)
     else
         args=(--env "$env" --model "$model" "${PPO[@]}" "${net[@]}" --out "$run")
+        [ -n "${RANDOMIZE:-}" ] && args+=(--randomize "$RANDOMIZE")
     fi
     echo "[$(date +%T)] $model on $body: ${args[*]}"
     timeout -s KILL "$left" python3 -m nervenet_jax.cli train "${args[@]}" \
