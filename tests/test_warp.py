@@ -157,12 +157,42 @@ def test_several_bodies_train_in_one_program_under_warp():
 
 
 @needs_warp
-def test_warp_batches_refuse_map_and_randomisation():
+def test_warp_batches_refuse_map():
     env = envs.make("SnakeThree", physics_impl="warp")
     with pytest.raises(ValueError, match="vmap"):
         envs.Batched(envs.AutoReset(env), "map")
-    with pytest.raises(ValueError, match="physics_impl 'jax'"):
-        envs.make("SnakeThree", physics_impl="warp", randomize="mass=0.8:1.2")
+
+
+@needs_warp
+def test_randomised_physics_under_warp_steps_as_under_the_jax_step():
+    """Under ``randomize`` each environment of a Warp batch steps its own drawn masses, gears
+    and frictions (batched model fields through vmap, as MuJoCo Playground randomises): from
+    the same keys, the same draws and the same positions as MJX's JAX step, and far from the
+    nominal body's.
+
+    Measured (WalkerHopper, ``fast``, 3 envs, 4 env steps, Warp's CPU kernels): positions
+    within 3e-8 of the JAX step's, up to 0.024 from the nominal body's."""
+    spec = "mass=0.5:1.5,gear=0.5:2.0,friction=0.5:1.5"
+    n, pool_size = 3, 2
+    qpos, physics = {}, {}
+    for impl, randomize in (("jax", spec), ("warp", spec), ("warp", None)):
+        env = envs.make("WalkerHopper", profile="fast", physics_impl=impl, randomize=randomize)
+        batch = envs.Batched(envs.AutoReset(env))
+        states, pool = batch.begin(jax.random.PRNGKey(0), n, pool_size)
+        step = jax.jit(batch.step)
+        action = jnp.asarray(np.random.default_rng(1).uniform(-1, 1, (n, env.action_size)),
+                             jnp.float32)
+        for _ in range(4):
+            states = step(states, action, pool)
+        qpos[impl, randomize] = np.asarray(states.data.qpos)
+        if randomize:
+            physics[impl] = {k: np.asarray(v) for k, v in states.info["physics"].items()}
+    for k, v in physics["jax"].items():
+        np.testing.assert_array_equal(physics["warp"][k], v)
+        assert np.unique(v).size == n  # every environment its own draw
+    warp, jx, nominal = qpos["warp", spec], qpos["jax", spec], qpos["warp", None]
+    np.testing.assert_allclose(warp, jx, atol=1e-4)
+    assert np.abs(warp - nominal).max() > 100 * max(np.abs(warp - jx).max(), 1e-6)
 
 
 def test_the_config_refuses_warp_where_it_is_missing(monkeypatch):
@@ -177,8 +207,7 @@ def test_the_config_refuses_warp_where_it_is_missing(monkeypatch):
 
 def test_auto_picks_warp_on_a_gpu_where_it_is_installed(monkeypatch):
     """``physics_impl`` ``auto`` (the default): MuJoCo Warp on a GPU with warp-lang, MJX's JAX
-    step on a CPU, without Warp, or under randomisation; a config resolves it before a run
-    records it."""
+    step on a CPU or without Warp; a config resolves it before a run records it."""
     from nervenet_jax import TrainConfig, factory
 
     assert TrainConfig().env.physics_impl == "auto"
@@ -188,7 +217,8 @@ def test_auto_picks_warp_on_a_gpu_where_it_is_installed(monkeypatch):
     assert envs.pick_physics_impl("auto") == "jax"
     monkeypatch.setattr(envs.base.jax, "default_backend", lambda: "gpu")
     assert envs.pick_physics_impl("auto") == "warp"
-    assert envs.pick_physics_impl("auto", randomize="mass=0.8:1.2") == "jax"
+    randomised = TrainConfig.from_flat(env="SnakeThree", randomize="mass=0.8:1.2")
+    assert randomised.resolved().env.physics_impl == "warp"  # batched model fields
     cfg = TrainConfig.from_flat(env="SnakeThree")
     assert cfg.resolved().env.physics_impl == "warp"
     assert cfg.replace(physics_impl="jax").resolved().env.physics_impl == "jax"

@@ -18,7 +18,7 @@
 # $OUT/test_warp.log); without STAGE the jobs use MJX's JAX step. carry [".whls"] (STAGE=2:
 # [".warp2", ".whls"], checkpoints/ and benchmarks/ parked outside the tree).
 # RANDOMIZE (e.g. mass=0.75:1.25,gear=0.8:1.2,friction=0.5:1.5) trains new runs under domain
-# randomisation (MJX's JAX step: Warp does not take batched model fields). A fresh machine
+# randomisation (under STAGE, Warp's step with batched model fields). A fresh machine
 # unpacks runs carried in .wruns/ (an earlier call's runs.tgz.NN parts) into RUNS and goes on.
 set -o pipefail
 start=$(date +%s)

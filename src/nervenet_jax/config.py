@@ -324,7 +324,7 @@ class TrainConfig:
     def resolved(self) -> TrainConfig:
         """This config with ``physics_impl`` ``auto`` replaced by the implementation it picks
         here (``envs.pick_physics_impl``): what a run records and builds."""
-        impl = envs.pick_physics_impl(self.env.physics_impl, self.env.randomize)
+        impl = envs.pick_physics_impl(self.env.physics_impl)
         return self if impl == self.env.physics_impl else self.replace(physics_impl=impl)
 
     def flat(self) -> dict[str, Any]:

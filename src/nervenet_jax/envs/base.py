@@ -112,16 +112,14 @@ def warp_installed() -> bool:
     return bool(getattr(mjx_warp, "WARP_INSTALLED", False))
 
 
-def pick_physics_impl(impl: str, randomize: str = "") -> str:
+def pick_physics_impl(impl: str) -> str:
     """``impl``, or for ``"auto"`` the implementation that steps fastest here: MuJoCo Warp
     where it is installed and JAX runs on a GPU (CentipedeSix at 4096 envs on one H200: 6.7x
-    the JAX step's raw speed under ``fast``, 45x under ``faithful``, docs/benchmarks.md) and
-    no randomisation is asked for (Warp batches one model); MJX's JAX implementation
-    elsewhere (on a CPU Warp's kernels are about 200x slower)."""
+    the JAX step's raw speed under ``fast``, 45x under ``faithful``, docs/benchmarks.md);
+    MJX's JAX implementation elsewhere (on a CPU Warp's kernels are about 200x slower)."""
     if impl != "auto":
         return impl
-    fast_here = jax.default_backend() == "gpu" and warp_installed()
-    return "warp" if fast_here and not randomize else "jax"
+    return "warp" if jax.default_backend() == "gpu" and warp_installed() else "jax"
 
 
 def check_physics_impl(impl: str) -> None:
@@ -220,9 +218,6 @@ class MjxEnv:
         warp = self.physics_impl == "warp"
         if self.warp_worlds < 1:
             raise ValueError(f"warp_worlds must be >= 1, got {self.warp_worlds}")
-        if warp and self.randomize is not None:
-            raise ValueError("randomize scales the MJX model inside the program, which "
-                             "physics_impl 'warp' does not batch; use physics_impl 'jax'")
         rk4 = self.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
         rolled = self.rk4_loop == "rolled" and rk4 and not warp  # the loop matters under RK4
         if rolled and (problem := rolled_rk4_problem(self.mj_model)):
