@@ -4,8 +4,10 @@
         checkpoints/{nervenet,mlp}/Walker{HalfHumanoid,Hopper,Ostrich,Wolf,Horse}
     python experiments/table53.py     # the table; writes benchmarks/results/robustness/table53.json
 
-Each cell is the mean over the record's seeds of the perturbed / unperturbed reward, averaged
-over the sweep's five factors (mass x0.95 .. 0.75, strength x1.25 .. 2.25), as the paper's.
+Agents trained under ``--randomize`` (``checkpoints/<model>-randomized/Walker<Name>``, swept the
+same way) get rows of their own where their records exist. Each cell is the mean over the
+record's seeds of the perturbed / unperturbed reward, averaged over the sweep's five factors
+(mass x0.95 .. 0.75, strength x1.25 .. 2.25), as the paper's.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import numpy as np
 RECORDS = Path("benchmarks/results/robustness")
 WALKERS = ("WalkerHalfHumanoid", "WalkerHopper", "WalkerWolf", "WalkerOstrich", "WalkerHorse")
 MODELS = {"NerveNet": "nervenet", "MLP": "mlp"}
+# trained under --randomize: rows only where records exist; the paper has none
+RANDOMIZED = {"NerveNet, randomised": "nervenet-randomized", "MLP, randomised": "mlp-randomized"}
 # the paper's Table 5.3, in WALKERS' order
 PAPER = {
     ("NerveNet", "mass"): (0.959, 0.932, 0.901, 0.802, 0.692),
@@ -31,7 +35,9 @@ PAPER = {
 def build() -> dict:
     """Per model and sweep: each walker's mean ratio, the base rewards, and the episodes."""
     out: dict = {}
-    for name, model in MODELS.items():
+    found = {name: model for name, model in RANDOMIZED.items()
+             if any((RECORDS / f"{model}-{w}.json").exists() for w in WALKERS)}
+    for name, model in {**MODELS, **found}.items():
         for sweep in ("mass", "strength"):
             cells, base, episodes = {}, {}, set()
             for w in WALKERS:
@@ -46,7 +52,8 @@ def build() -> dict:
                                       "mean": float(np.mean(list(cells.values())))
                                       if len(cells) == len(WALKERS) else None,
                                       "paper": dict(zip(WALKERS, PAPER[(name, sweep)],
-                                                        strict=True))}
+                                                        strict=True))
+                                      if (name, sweep) in PAPER else None}
     return out
 
 
@@ -58,6 +65,8 @@ def markdown(table: dict) -> str:
     for key, row in table.items():
         vals = [row["walkers"].get(w) for w in WALKERS]
         lines.append(f"| {key} | " + " | ".join(pct(v) for v in vals) + f" | {pct(row['mean'])} |")
+        if row["paper"] is None:
+            continue
         paper = list(row["paper"].values())
         lines.append(f"| {key}, the paper | " + " | ".join(pct(v) for v in paper)
                      + f" | {pct(float(np.mean(paper)))} |")

@@ -407,6 +407,16 @@ def test_table53_averages_each_walkers_record_beside_the_paper(tmp_path, monkeyp
     assert table["MLP/mass"]["mean"] is None  # no MLP records: no mean
     assert np.mean(list(table["NerveNet/mass"]["paper"].values())) == pytest.approx(0.857,
                                                                                     abs=1e-3)
+    assert not any("randomised" in key for key in table)  # no records of randomised agents
+    (tmp_path / "mlp-randomized-WalkerHopper.json").write_text(json.dumps(
+        {"mass_mean": 0.9, "strength_mean": 0.4, "base_reward": 80.0, "episodes": 50}))
+    table = t53.build()
+    row = table["MLP, randomised/strength"]
+    assert row["walkers"] == {"WalkerHopper": 0.4} and row["mean"] is None and row["paper"] is None
+    assert "NerveNet, randomised/mass" not in table
+    text = t53.markdown(table)
+    assert "| MLP, randomised/strength | - | 40.0% |" in text
+    assert "MLP, randomised/strength, the paper" not in text
 
 
 def test_robustness_refuses_a_list_it_cannot_finish_before_sweeping(tmp_path):
