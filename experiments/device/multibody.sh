@@ -5,6 +5,8 @@
 # PLAN centipede468: NerveNet trained on CentipedeFour, Six and Eight at once (3 seeds) by the
 # shipped CentipedeSix recipe until DEADLINE. Runs come back as runs-<plan>.tar.gz under $OUT,
 # bench records under $OUT/throughput/, the log as $OUT/<plan>.log.
+# PLAN walkers-bench: the bench record alone, for each of PHYSICS_IMPLS (default jax; warp
+# once MuJoCo Warp is installed: `STAGE=3 source experiments/device/warp_setup.sh` first).
 #   carry [".whls"]; DEADLINE (s from the start of the call, default 540); STEPS per body for
 # centipede468 (default 3e6).
 source experiments/device/setup.sh
@@ -22,6 +24,12 @@ case "$plan" in
         timeout -s KILL $(( deadline - 25 )) python3 -m nervenet_jax.cli train --env "$WALKERS" \
             --model nervenet --seeds 0,1,2 --total-steps 5e6 "${RECIPE[@]}" \
             --out "runs/nervenet-Walkers" ;;
+    walkers-bench)
+        timeout -s KILL $(( deadline - 25 )) python3 -m nervenet_jax.cli bench \
+            --envs "${WALKERS//,/+}" --models nervenet --physics-impls "${PHYSICS_IMPLS:-jax}" \
+            --profiles fast --num-envs 256 --unroll-length 8 --iterations 3 --raw-steps 64 \
+            --prop-steps 2 --message-passing dense --matmul-precision bf16x3 --reset-pool 256 \
+            --out "$OUT/throughput" ;;
     walkers)
         python3 -m nervenet_jax.cli bench --envs "${WALKERS//,/+}" --models nervenet \
             --profiles fast --num-envs 256 --unroll-length 8 --iterations 3 --raw-steps 64 \
