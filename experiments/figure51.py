@@ -5,6 +5,8 @@
     python experiments/figure51.py plot    # the records -> docs/figure51.png and a table
     python experiments/figure51.py train --tasks Reacher --models nervenet-1,nervenet-2
     python experiments/figure51.py plot --figure 5.11   # NerveNet-MLP / -1 / -2: docs/figure511.png
+    python experiments/figure51.py train --recipe gpu --tasks HalfCheetah   # the longer budget
+    python experiments/figure51.py plot --figure 5.1-gpu
 
 ``train`` trains each (task, model) with its seeds in one program (``driver.run_training``,
 runs under ``runs/figure51/<model>-<task>``) by the paper's recipe (Table A.1: 2,048 steps per
@@ -18,6 +20,11 @@ its final checkpoint (C MuJoCo, the task's physics, 10 episodes, evaluation seed
 killed part way resumes where it stopped when ``train`` is run again on the same ``--runs``;
 its record's ``compile_s`` and ``wall_s`` are then those of the last part
 (``resumed_from_steps`` says where that part began).
+
+``--recipe gpu`` is the longer budget, made for one GPU: 20M env steps per seed by default,
+2,048 envs x 16 steps per update (32,768 steps), 4 epochs of 8 minibatches, the same PPO
+settings otherwise, the same physics; its runs live under ``runs/figure51-gpu/``, its records
+under ``benchmarks/results/figure51/gpu/``, its table in the ``figure:5.1-gpu`` block.
 """
 
 from __future__ import annotations
@@ -44,7 +51,15 @@ FIGURE511 = ("nervenet", "nervenet-1", "nervenet-2")
 LABELS = {"nervenet": "NerveNet-MLP", "nervenet-1": "NerveNet-1", "nervenet-2": "NerveNet-2"}
 RECIPE = dict(num_envs=32, unroll_length=64, num_minibatches=32, update_epochs=10,
               profile="faithful", checkpoint_every=10)
+# the longer budget on one GPU: a wide batch, few small-minibatch passes (the paper's recipe
+# spends its time in 320 minibatch steps per 2,048 env steps, which no GPU speeds up)
+GPU_RECIPE = dict(num_envs=2048, unroll_length=16, num_minibatches=8, update_epochs=4,
+                  profile="faithful", checkpoint_every=10)
+RECIPES = {"paper": RECIPE, "gpu": GPU_RECIPE}
+DEFAULT_STEPS = {"paper": 1e6, "gpu": 2e7}
 RECORDS = Path("benchmarks/results/figure51")
+RECORDS_OF = {"paper": RECORDS, "gpu": RECORDS / "gpu"}
+RUNS_OF = {"paper": Path("runs/figure51"), "gpu": Path("runs/figure51-gpu")}
 EVAL_EPISODES = 10
 
 
@@ -101,15 +116,17 @@ def record_of(folder: Path, episodes: int = EVAL_EPISODES) -> dict:
             "eval_return_mean": float(np.mean(list(scored.values()))), "curves": curves}
 
 
-def train(task: str, model: str, steps: int, seeds: list[int], runs: Path) -> Path:
-    """Train one (task, model) by the recipe; returns its run folder. A folder that holds a
-    killed run of the pair resumes it on to ``steps`` per seed (a finished one is left as is)."""
+def train(task: str, model: str, steps: int, seeds: list[int], runs: Path,
+          recipe: str = "paper") -> Path:
+    """Train one (task, model) by ``recipe`` (``RECIPES``); returns its run folder. A folder
+    that holds a killed run of the pair resumes it on to ``steps`` per seed (a finished one is
+    left as is)."""
     from nervenet_jax import driver
     from nervenet_jax.config import TrainConfig
 
     driver.use_compile_cache(driver.default_compile_cache())
     config = TrainConfig.from_flat(env=task, total_steps=steps, seeds=tuple(seeds),
-                                   **settings_of(model), **RECIPE)
+                                   **settings_of(model), **RECIPES[recipe])
     folder = runs / f"{model}-{task}"
     resume, done = driver.resume_point(folder, seeds)
     if done >= steps:
@@ -216,33 +233,45 @@ def main() -> None:
     t = sub.add_parser("train", help="train and record (task, model) pairs")
     t.add_argument("--tasks", default=",".join(TASKS))
     t.add_argument("--models", default=",".join(MODELS))
-    t.add_argument("--steps", type=float, default=1e6, help="env steps per seed")
+    t.add_argument("--recipe", choices=sorted(RECIPES), default="paper",
+                   help="paper: Table A.1's, 1M steps; gpu: the longer budget, 20M steps")
+    t.add_argument("--steps", type=float, default=None,
+                   help="env steps per seed (default 1e6 for paper, 2e7 for gpu)")
     t.add_argument("--seeds", default="0,1,2")
-    t.add_argument("--runs", type=Path, default=Path("runs/figure51"))
+    t.add_argument("--runs", type=Path, default=None,
+                   help="default runs/figure51 (paper) or runs/figure51-gpu (gpu)")
     r = sub.add_parser("record", help="write the records of finished run folders")
     r.add_argument("folders", nargs="+", type=Path)
     g = sub.add_parser("plot", help="the records -> a figure and a markdown table")
-    g.add_argument("--figure", choices=("5.1", "5.11"), default="5.1",
-                   help="5.1: MLP, TreeNet, NerveNet; 5.11: NerveNet's value variants")
+    g.add_argument("--figure", choices=("5.1", "5.1-gpu", "5.11"), default="5.1",
+                   help="5.1: MLP, TreeNet, NerveNet; 5.1-gpu: the same on the gpu recipe's "
+                   "records; 5.11: NerveNet's value variants")
     g.add_argument("--out", type=Path, default=None,
-                   help="default docs/figure51.png or docs/figure511.png")
+                   help="default docs/figure51.png, figure51-gpu.png or figure511.png")
     g.add_argument("--docs", type=Path, default=Path("docs/results.md"),
-                   help="the markdown file whose <!-- figure:5.1 --> (5.11) block takes the table")
+                   help="the markdown file whose <!-- figure:5.1 --> (5.1-gpu, 5.11) block "
+                   "takes the table")
     for q in (t, r, g):
-        q.add_argument("--records", type=Path, default=RECORDS)
+        q.add_argument("--records", type=Path, default=None,
+                       help=f"default {RECORDS} ({RECORDS_OF['gpu']} for the gpu recipe)")
+    r.add_argument("--recipe", choices=sorted(RECIPES), default="paper",
+                   help="which records folder is the default")
     args = p.parse_args()
     if args.cmd == "train":
         seeds = [int(s) for s in args.seeds.split(",")]
+        steps = int(args.steps or DEFAULT_STEPS[args.recipe])
+        runs, records = args.runs or RUNS_OF[args.recipe], args.records or RECORDS_OF[args.recipe]
         for task in args.tasks.split(","):
             for model in args.models.split(","):
-                folder = train(task, model, int(args.steps), seeds, args.runs)
-                print(write(record_of(folder), args.records))
+                folder = train(task, model, steps, seeds, runs, args.recipe)
+                print(write(record_of(folder), records))
     elif args.cmd == "record":
         for folder in args.folders:
-            print(write(record_of(folder), args.records))
+            print(write(record_of(folder), args.records or RECORDS_OF[args.recipe]))
     else:
-        recs = load_records(args.records)
-        models = MODELS if args.figure == "5.1" else FIGURE511
+        gpu = args.figure == "5.1-gpu"
+        recs = load_records(args.records or RECORDS_OF["gpu" if gpu else "paper"])
+        models = FIGURE511 if args.figure == "5.11" else MODELS
         out = args.out or Path(f"docs/figure{args.figure.replace('.', '')}.png")
         plot(recs, out, models)
         block = table(recs, models)

@@ -455,6 +455,11 @@ def test_figure51_train_resumes_a_killed_pair_and_leaves_a_finished_one(tmp_path
     config, kw = calls.pop()
     assert config.run.total_steps == 10_000 and kw["resume"] is None
     assert config.run.num_envs == 32 and config.ppo.update_epochs == 10
+    fig.train("Reacher", "mlp", 10_000, [0, 1], tmp_path / "gpu", recipe="gpu")
+    config, _ = calls.pop()  # the longer budget's wide batch, the same physics
+    assert (config.run.num_envs, config.run.unroll_length) == (2048, 16)
+    assert (config.ppo.num_minibatches, config.ppo.update_epochs) == (8, 4)
+    assert config.env.profile == "faithful"
     done.update({0: 4096, 1: 6144})  # killed part way: on from the seed furthest behind
     fig.train("Reacher", "mlp", 10_000, [0, 1], tmp_path)
     config, kw = calls.pop()
@@ -463,6 +468,24 @@ def test_figure51_train_resumes_a_killed_pair_and_leaves_a_finished_one(tmp_path
     done.update({0: 10_240, 1: 10_240})  # finished
     fig.train("Reacher", "mlp", 10_000, [0, 1], tmp_path)
     assert calls == []
+
+
+def test_figure51_gpu_recipe_has_its_own_steps_runs_and_records(monkeypatch):
+    """``train --recipe gpu`` defaults to 20M steps per seed, ``runs/figure51-gpu`` and the
+    ``gpu/`` records; the paper's recipe keeps 1M, ``runs/figure51`` and the records folder."""
+    fig = _script("figure51")
+    seen = []
+    monkeypatch.setattr(fig, "train", lambda task, model, steps, seeds, runs, recipe:
+                        seen.append((steps, runs, recipe)) or runs)
+    monkeypatch.setattr(fig, "record_of", lambda folder: {"folder": folder})
+    monkeypatch.setattr(fig, "write", lambda rec, out: seen.append(out) or out)
+    for argv in (["--recipe", "gpu"], [], ["--recipe", "gpu", "--steps", "3e6"]):
+        monkeypatch.setattr(sys, "argv", ["figure51.py", "train", "--tasks", "Hopper",
+                                          "--models", "mlp", *argv])
+        fig.main()
+    assert seen == [(20_000_000, Path("runs/figure51-gpu"), "gpu"), fig.RECORDS / "gpu",
+                    (1_000_000, Path("runs/figure51"), "paper"), fig.RECORDS,
+                    (3_000_000, Path("runs/figure51-gpu"), "gpu"), fig.RECORDS / "gpu"]
 
 
 def test_figure51_curve_carries_each_seeds_return_over_updates_with_no_episode():
@@ -602,6 +625,19 @@ def test_figure51_plot_writes_its_table_into_its_marked_block_only(tmp_path, mon
     assert text.endswith("<!-- /figure:5.11 -->\n<!-- figure:5.1 -->\nkeep\n"
                          "<!-- /figure:5.1 -->\noutro\n")
     assert (tmp_path / "f.png").stat().st_size > 0
+    gpu = tmp_path / "gpu"  # the longer budget: its own block, appended where there is none
+    gpu.mkdir()
+    (gpu / "mlp-Hopper.json").write_text(json.dumps(
+        {"task": "Hopper", "model": "mlp", "curves": curves, "env_steps_per_seed": 2e7,
+         "final_return_mean": 3000.0, "final_return_std": 10.0, "eval_return_mean": 3100.0}))
+    monkeypatch.setattr(sys, "argv", ["figure51.py", "plot", "--figure", "5.1-gpu", "--records",
+                                      str(gpu), "--out", str(tmp_path / "g.png"),
+                                      "--docs", str(doc)])
+    fig.main()
+    after = doc.read_text()
+    assert after.startswith(text.rstrip()) and "keep" in after
+    assert "<!-- figure:5.1-gpu -->\n| task | steps per seed | mlp (train / eval)" in after
+    assert "| Hopper | 20M | 3000.0 +- 10.0 / 3100.0 | - | - |" in after
 
 
 @pytest.mark.parametrize("script", sorted((ROOT / "experiments" / "device").glob("*.sh")),

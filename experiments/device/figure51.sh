@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Device calls: Figure 5.1 runs (experiments/figure51.py train: the paper's recipe, 3 vmapped
-# seeds per program, Gymnasium's own physics, MJX's JAX step) for TASKS x MODELS at STEPS env
-# steps per seed. Every (task, model) pair is its own process sharing the GPU, PARALLEL of them
-# at a time (default 6; the next pair starts when one ends), until DEADLINE (s from the call's
+# Device calls: Figure 5.1 runs (experiments/figure51.py train: RECIPE paper, the default, or
+# gpu, the longer budget; 3 vmapped seeds per program, Gymnasium's own physics) for TASKS x
+# MODELS at STEPS env steps per seed (default the recipe's: 1e6 paper, 2e7 gpu; RUNS default
+# /tmp/runs/figure51 for either: give the gpu recipe its own). Every (task, model) pair is its
+# own process sharing the GPU, PARALLEL of them at a time (default 6; the next pair starts when one ends), until DEADLINE (s from the call's
 # start, default 550). All 24 at once on one H100 spent most of a call compiling (144-352 s
 # each on 16 host cores) and trained at 293-811 env steps/s per pair
 # (benchmarks/results/figure51/nvidia-h100_24-at-once.log).
@@ -29,8 +30,8 @@ for task in ${tasks//,/ }; do
         (( left > 60 )) || break 2
         echo "[$(date +%T)] $model on $task"
         timeout -s KILL "$left" python3 experiments/figure51.py train --tasks "$task" \
-            --models "$model" --steps "${STEPS:-1e6}" --runs "$runs" \
-            --records "$runs/records" >> "$runs/$model-$task.log" 2>&1 &
+            --models "$model" --recipe "${RECIPE:-paper}" ${STEPS:+--steps "$STEPS"} \
+            --runs "$runs" --records "$runs/records" >> "$runs/$model-$task.log" 2>&1 &
     done
 done
 wait
