@@ -4,7 +4,8 @@ trained agents, one record per folder.
     python experiments/robustness.py checkpoints/nervenet/CentipedeSix checkpoints/mlp/CentipedeSix
 
 writes ``benchmarks/results/robustness/<set>-<Env>.json`` (``<set>``: the folder above,
-``nervenet``, ``mlp``, ``nervenet-undirected`` ...): per seed the base reward and the
+``nervenet``, ``mlp``, ``nervenet-undirected`` ...; ``<model>-randomized`` for agents trained
+under ``--randomize``, wherever their folder lies): per seed the base reward and the
 perturbed / base ratios of the paper's sweep (mass x0.95 .. 0.75, strength x1.25 .. 2.25), 100
 episodes each under ``faithful`` physics with C MuJoCo, and the means over seeds. Other sweeps:
 
@@ -57,13 +58,24 @@ def run_folder(folder: Path, episodes: int, seed: int, env: str | None,
     first = next(iter(seeds.values()))
     out = {"folder": str(folder), "env": env or first.config.env.name,
            "model": first.config.network.model, "episodes": episodes, "eval_seed": seed,
-           "profile": "faithful", "backend": "mujoco", "factors": factors, "seeds": rows}
+           "profile": "faithful", "backend": "mujoco", "factors": factors,
+           "randomize": first.config.env.randomize, "seeds": rows}
     for key in [f"{name}_mean" for name in factors] + ["base_reward"]:
         out[key] = float(np.mean([r[key] for r in rows.values()]))
     for name in factors:
         out[name] = [float(np.mean([r[name][i] for r in rows.values()]))
                      for i in range(len(factors[name]))]
     return out
+
+
+def record_name(folder: Path, env: str, randomize: str, tag: str = "") -> str:
+    """``<set>-<Env>[-<tag>].json``, the set being the folder above (checkpoints/<set>/<Env>);
+    agents trained under ``--randomize`` are the set ``<model>-randomized`` wherever their
+    folder lies (a device's runs/<model>/<Env> too)."""
+    group = folder.parent.name
+    if randomize and not group.endswith("-randomized"):
+        group += "-randomized"
+    return f"{group}-{env}{'-' + tag if tag else ''}.json"
 
 
 def check_folders(folders: list[Path], env: str | None) -> str | None:
@@ -102,8 +114,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     for folder in args.folders:
         rec = run_folder(folder, args.episodes, args.seed, args.env, factors, args.workers)
-        tag = f"-{args.tag}" if args.tag else ""
-        name = f"{folder.parent.name}-{rec['env']}{tag}.json"  # checkpoints/<set>/<Env>
+        name = record_name(folder, rec["env"], rec["randomize"], args.tag)
         (args.out / name).write_text(json.dumps(rec, indent=1))
         means = ", ".join(f"{k} {rec[k + '_mean']:.1%}" for k in factors)
         print(f"{folder}: base {rec['base_reward']:.1f}, {means} "

@@ -419,6 +419,17 @@ def test_table53_averages_each_walkers_record_beside_the_paper(tmp_path, monkeyp
     assert "MLP, randomised/strength, the paper" not in text
 
 
+def test_robustness_names_a_record_by_its_set_and_randomised_agents_as_their_own_set():
+    rob = _script("robustness")
+    name = rob.record_name
+    assert name(Path("checkpoints/mlp/WalkerHopper"), "WalkerHopper", "") == "mlp-WalkerHopper.json"
+    assert name(Path("c/nervenet/CentipedeSix"), "CentipedeSix", "", "limb") == \
+        "nervenet-CentipedeSix-limb.json"
+    spec = "mass=0.75:1.25"
+    for folder in ("/tmp/runs/mlp/WalkerWolf", "checkpoints/mlp-randomized/WalkerWolf"):
+        assert name(Path(folder), "WalkerWolf", spec) == "mlp-randomized-WalkerWolf.json"
+
+
 def test_robustness_refuses_a_list_it_cannot_finish_before_sweeping(tmp_path):
     """A folder of several bodies (without --env) or without seed checkpoints stops the run
     before the first sweep, not after the folders listed before it."""
