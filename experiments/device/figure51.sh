@@ -4,9 +4,9 @@
 # MODELS at STEPS env steps per seed (default the recipe's: 1e6 paper, 2e7 gpu; RUNS default
 # /tmp/runs/figure51 for either: give the gpu recipe its own). Every (task, model) pair is its
 # own process sharing the GPU, PARALLEL of them at a time (default 6; the next pair starts
-# when one ends), until DEADLINE (s from the call's start, default 550). All 24 at once on one H100 spent most of a call compiling (144-352 s
-# each on 16 host cores) and trained at 293-811 env steps/s per pair
-# (benchmarks/results/figure51/nvidia-h100_24-at-once.log).
+# when one ends), until DEADLINE (s from the call's start, default 550). All 24 at once on
+# one H100 spent most of a call compiling (144-352 s each on 16 host cores) and trained at
+# 293-811 env steps/s per pair (benchmarks/results/figure51/nvidia-h100_24-at-once.log).
 # Runs live in RUNS/<model>-<task> (RUNS default /tmp/runs/figure51) and the compile cache in
 # ~/.cache/nervenet-jax, both of which a held machine keeps from one call to the next: a pair
 # whose run exists resumes it, a finished pair writes its record (RUNS/records/). Each call ends
