@@ -31,10 +31,15 @@ SETS = {
     "NerveNet": ("nervenet", "h200-nervenet-Walkers-fast-1.76M", "nervenet"),
     "MLP": ("mlp-sharing", "h200-mlp-sharing-Walkers-fast-3.89M", "mlp"),
 }
+# the paper's other multi-task models: rows only where a multi-task run's records exist
+# (``benchmarks/results/runs/h200-<model>-Walkers-fast*``, the newest by name)
+OPTIONAL = {"TreeNet": ("treenet", "treenet"), "MLP-aggregation": ("mlp-aggregation", "mlp")}
 # Table 5.2 of the paper: multi-task reward and multi / single ratio per walker
 PAPER = {
     "NerveNet": ((2536.5, 2113.6, 1714.6, 2054.5, 2343.6), (0.963, 1.018, 0.988, 1.059, 1.064)),
-    "MLP": ((1775.8, 1369.6, 1198.9, 1249.2, 2084.1), None),
+    "MLP": ((1775.8, 1369.6, 1198.9, 1249.2, 2084.1), (0.577, 0.620, 0.482, 0.545, 0.697)),
+    "TreeNet": ((237.8, 417.3, 224.1, 247.0, 223.3), (0.793, 0.980, 0.574, 1.412, 0.992)),
+    "MLP-aggregation": (None, None),
 }
 LAST = 40  # iterations averaged, as the paper's "reward of the last 40 iterations"
 
@@ -58,10 +63,20 @@ def evaluated(path: Path, walker: str) -> float | None:
     return float(json.loads(path.read_text())["mean"][walker])
 
 
+def sets() -> dict[str, tuple[str, str, str]]:
+    """``SETS`` and the ``OPTIONAL`` sets whose multi-task run has records here."""
+    found = dict(SETS)
+    for name, (multi_model, single_model) in OPTIONAL.items():
+        runs = sorted(RUNS.glob(f"h200-{multi_model}-Walkers-fast*"))
+        if runs:
+            found[name] = (multi_model, runs[-1].name, single_model)
+    return found
+
+
 def build() -> dict:
     """Every cell of the tables: rewards, zero-shot, steps and ratios per model and walker."""
     out = {}
-    for name, (multi_model, multi_run, single_model) in SETS.items():
+    for name, (multi_model, multi_run, single_model) in sets().items():
         multi_rec = RESULTS / "multitask" / f"{multi_model}-Walkers.json"
         row: dict = {"multi_model": multi_model, "single_model": single_model, "walkers": {}}
         if multi_rec.exists():
@@ -103,8 +118,9 @@ def markdown(table: dict) -> str:
             mean = None if None in vals else float(np.mean(vals))
             lines.append(f"| {label} | " + " | ".join(fmt(v) for v in vals) + f" | {fmt(mean)} |")
         paper = PAPER[name][0]
-        lines.append(f"| the paper's multi-task {name} | " + " | ".join(fmt(v) for v in paper)
-                     + f" | {fmt(float(np.mean(paper)))} |")
+        if paper:
+            lines.append(f"| the paper's multi-task {name} | " + " | ".join(map(fmt, paper))
+                         + f" | {fmt(float(np.mean(paper)))} |")
     lines += ["", head.replace("| |", "| multi / single training return |"), sep]
     for name, row in table.items():
         r = [row["walkers"][w]["ratio"] for w in WALKERS]
@@ -129,7 +145,7 @@ def plot(out: Path) -> None:
 
     fig, axes = plt.subplots(1, len(WALKERS), figsize=(4 * len(WALKERS), 3.2))
     for ax, w in zip(axes, WALKERS, strict=True):
-        for k, (multi_model, multi_run, single_model) in enumerate(SETS.values()):
+        for k, (multi_model, multi_run, single_model) in enumerate(sets().values()):
             for run, metric, label, style in (
                     (f"h200-{single_model}-{w}-fast", "episode_return", single_model, "-"),
                     (multi_run, f"{w}/episode_return", f"{multi_model}, five at once", "--")):

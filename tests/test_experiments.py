@@ -392,6 +392,11 @@ def test_table52_ratio_compares_training_returns_at_equal_steps(tmp_path, monkey
     assert cell["multi_reward"] == 1.0 and cell["single_reward"] is None  # no single record
     assert "| mlp-sharing / mlp, at 0.10M steps per walker | 50.0%" in t52.markdown(
         {"MLP": table})
+    assert set(t52.sets()) == {"MLP"}  # no TreeNet or MLP-aggregation runs: no rows
+    for run in ("h200-treenet-Walkers-fast-1.0M", "h200-treenet-Walkers-fast-2.0M"):
+        (tmp_path / "runs" / run).mkdir()
+    assert t52.sets()["TreeNet"] == ("treenet", "h200-treenet-Walkers-fast-2.0M", "treenet")
+    assert "MLP-aggregation" not in t52.sets()
 
 
 def test_table53_averages_each_walkers_record_beside_the_paper(tmp_path, monkeypatch):
