@@ -86,13 +86,14 @@ def build() -> dict:
         for w in WALKERS:
             multi_train, steps = training_return(RUNS / multi_run, f"{w}/episode_return")
             single_run = RUNS / f"h200-{single_model}-{w}-fast"
-            single_train, single_end = training_return(single_run, "episode_return", steps)
+            single_train, single_end = (training_return(single_run, "episode_return", steps)
+                                        if single_run.exists() else (None, None))
             row["walkers"][w] = {
                 "multi_reward": evaluated(multi_rec, w),
                 "single_reward": evaluated(RESULTS / "multitask" / f"{single_model}-{w}.json", w),
                 "multi_train_return": multi_train, "single_train_return": single_train,
                 "at_env_steps": steps, "single_at_env_steps": single_end,
-                "ratio": multi_train / single_train,
+                "ratio": None if single_train is None else multi_train / single_train,
             }
         out[name] = row
     return out
@@ -125,9 +126,10 @@ def markdown(table: dict) -> str:
     for name, row in table.items():
         r = [row["walkers"][w]["ratio"] for w in WALKERS]
         steps = row["walkers"][WALKERS[0]]["at_env_steps"]
+        mean = None if None in r else float(np.mean(r))
         lines.append(f"| {row['multi_model']} / {row['single_model']}, at {steps / 1e6:.2f}M "
                      "steps per walker | " + " | ".join(fmt(v, True) for v in r)
-                     + f" | {fmt(float(np.mean(r)), True)} |")
+                     + f" | {fmt(mean, True)} |")
         if PAPER[name][1]:
             p = PAPER[name][1]
             lines.append(f"| the paper's {name} | " + " | ".join(fmt(v, True) for v in p)
@@ -145,10 +147,14 @@ def plot(out: Path) -> None:
 
     fig, axes = plt.subplots(1, len(WALKERS), figsize=(4 * len(WALKERS), 3.2))
     for ax, w in zip(axes, WALKERS, strict=True):
+        drawn = set()  # a single-walker run once, where two sets share it
         for k, (multi_model, multi_run, single_model) in enumerate(sets().values()):
             for run, metric, label, style in (
                     (f"h200-{single_model}-{w}-fast", "episode_return", single_model, "-"),
                     (multi_run, f"{w}/episode_return", f"{multi_model}, five at once", "--")):
+                if run in drawn or not (RUNS / run).exists():
+                    continue
+                drawn.add(run)
                 seeds = list(read_metrics(RUNS / run).values())
                 curves = [curve(rows, metric) for rows in seeds]
                 n = min(len(c[0]) for c in curves)

@@ -397,6 +397,13 @@ def test_table52_ratio_compares_training_returns_at_equal_steps(tmp_path, monkey
         (tmp_path / "runs" / run).mkdir()
     assert t52.sets()["TreeNet"] == ("treenet", "h200-treenet-Walkers-fast-2.0M", "treenet")
     assert "MLP-aggregation" not in t52.sets()
+    write("h200-treenet-Walkers-fast-2.0M", multi)  # no single-walker TreeNet runs: no ratio
+    tree = t52.build()["TreeNet"]["walkers"]["WalkerHopper"]
+    assert tree["multi_train_return"] == pytest.approx(15.0) and tree["ratio"] is None
+    assert "| treenet / treenet, at 0.10M steps per walker | - | - |" in t52.markdown(
+        {"TreeNet": t52.build()["TreeNet"]})
+    t52.plot(tmp_path / "curves.png")  # the missing runs are left out of the picture
+    assert (tmp_path / "curves.png").stat().st_size > 0
 
 
 def test_table53_averages_each_walkers_record_beside_the_paper(tmp_path, monkeypatch):
