@@ -24,6 +24,7 @@ class Spec(NamedTuple):
     output: str = "shared"
     value: str = "mlp"
     edge_direction: str = "undirected"
+    edge_types: bool = True
     directed_kinds: tuple[str, ...] = ()
     message_passing: str = "segment"
     layout: str = "batch"
@@ -107,6 +108,30 @@ def test_directed_edges_split_the_message_functions(message_passing):
     flipped = {**tied, "gnn": {**tied["gnn"], "message": jax.tree_util.tree_map(
         lambda w: w.at[t:].multiply(-1.0), tied["gnn"]["message"])}}
     assert float(jnp.abs(directed.apply(flipped, OBS)[0] - mean).max()) > 1e-3
+
+
+@pytest.mark.parametrize("direction", ["undirected", "directed"])
+def test_without_edge_types_one_function_serves_every_edge_type(direction):
+    # appendix A.4's "disable edge type": the one-function network is the typed network whose
+    # functions per edge type are all equal, on every message path; other typed functions
+    # change the actions, so the types reach the output
+    spec = Spec(prop_steps=2, edge_direction=direction, edge_types=False)
+    one = make("nervenet", graph.pad(SIX), spec)
+    params = one.init(jax.random.PRNGKey(0))
+    ways = 2 if direction == "directed" else 1
+    assert params["gnn"]["message"]["w"].shape == (ways, 64, 64)
+    outs = [make("nervenet", graph.pad(SIX), spec._replace(message_passing=m))
+            .apply(params, OBS)[0] for m in ("segment", "dense", "senders")]
+    for other in outs[1:]:
+        np.testing.assert_allclose(other, outs[0], atol=1e-5)
+    t = len(graph.EDGE_TYPES)
+    typed = make("nervenet", graph.pad(SIX), spec._replace(edge_types=True))
+    spread = {**params, "gnn": {**params["gnn"], "message": jax.tree_util.tree_map(
+        lambda w: jnp.repeat(w, t, axis=0), params["gnn"]["message"])}}
+    np.testing.assert_allclose(typed.apply(spread, OBS)[0], outs[0], atol=1e-5)
+    varied = {**spread, "gnn": {**spread["gnn"], "message": jax.tree_util.tree_map(
+        lambda w: w.at[1].multiply(-1.0), spread["gnn"]["message"])}}
+    assert float(jnp.abs(typed.apply(varied, OBS)[0] - outs[0]).max()) > 1e-3
 
 
 def test_directed_kinds_give_own_up_functions_to_those_kinds_alone():

@@ -490,6 +490,7 @@ def test_cli_mlp_bind_trains_and_runs_zero_shot_on_a_longer_snake(tmp_path, caps
      "divisible"),
     (["train", "--num-envs", "3", "--unroll-length", "1", "--num-minibatches", "4"],
      "--num-minibatches"),
+    (["train", "--kl-coef", "0"], "--no-adaptive-kl-coef"),
     (["evaluate", "/no/such/run"], "no checkpoint found"),
     (["graph", "/no/such.xml"], "neither a known environment"),
     (["evaluate", "random", "--env", "Nope"], "known environments"),

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Device calls: the Walker agents of Table 5.2 (and the single-walker agents that Table 5.3
 # perturbs). JOBS lists training runs as MODEL=BODY entries (BODY a walker, or Walkers: the five
-# at once, one policy), e.g. JOBS="nervenet=WalkerHopper mlp=WalkerHopper mlp-sharing=Walkers".
+# at once, one policy), e.g. JOBS="nervenet=WalkerHopper mlp=WalkerHopper mlp-sharing=Walkers";
+# MODEL nervenet-a4 is NerveNet by appendix A.4's multi-task recipe (A4 below).
 # Every job is its own process, all started at once and sharing the GPU (their compiles run in
 # parallel on the host's cores), 3 vmapped seeds each, the recipe below, STEPS env steps per
 # seed and body (default 5e6), until DEADLINE (s from the call's start, default 550).
@@ -41,6 +42,10 @@ PPO=(--num-envs 256 --unroll-length 8 --num-minibatches 8 --update-epochs 4 --pr
      --reset-pool 256 --checkpoint-every 20 --no-progress --seeds 0,1,2 --total-steps "$steps")
 GNN=(--prop-steps 2 --message-passing dense --matmul-precision bf16x3 --edge-direction directed
      --obs-norm kind)
+# appendix A.4's multi-task NerveNet (table A.5): NerveNet-1, 4 steps, node state 64, an output
+# MLP per kind, one message function for every edge type, 10 epochs, no KL penalty
+A4=(--prop-steps 4 --hidden 64 --value shared --output per_kind --no-edge-types
+    --update-epochs 10 --kl-coef 0 --no-adaptive-kl-coef --obs-norm entry)
 
 if [ "${STAGE:-}" = 2 ]; then
     timeout -s KILL "${TEST_S:-300}" python3 -m pytest -v -p no:cacheprovider tests/test_warp.py \
@@ -57,13 +62,14 @@ for job in ${JOBS:-}; do
     case "$model" in
         nervenet) net=("${GNN[@]}") ;;
         treenet) net=(--prop-steps 2 --obs-norm entry) ;;
+        nervenet-a4) net=("${A4[@]}") ;;
         *) net=(--obs-norm entry) ;;
     esac
     left=$(( deadline - ($(date +%s) - start) - 30 ))
     if [ -f "$run/config.json" ]; then
         args=(--resume "$run" --no-progress)
     else
-        args=(--env "$env" --model "$model" "${PPO[@]}" "${net[@]}" --out "$run")
+        args=(--env "$env" --model "${model%-a4}" "${PPO[@]}" "${net[@]}" --out "$run")
         [ -n "${RANDOMIZE:-}" ] && args+=(--randomize "$RANDOMIZE")
     fi
     echo "[$(date +%T)] $model on $body: ${args[*]}"

@@ -129,6 +129,9 @@ class NetworkConfig:
     edge_direction: str = dataclasses.field(default="undirected", metadata=_doc(
         "message functions per edge type: undirected, directed (down and up the tree apart) "
         "or tied (directed as shared weights plus a per-direction difference)"))
+    edge_types: bool = dataclasses.field(default=True, metadata=_doc(
+        "one message function per edge type (the paper's section 4.2.2); --no-edge-types: one "
+        "function for every edge (appendix A.4's NerveNet-1 'disable edge type')"))
     directed_kinds: tuple[str, ...] = dataclasses.field(default=(), metadata=_doc(
         "with a direction: only messages up the tree from these kinds get their own function"))
     normalize_observations: bool = dataclasses.field(default=True, metadata=_doc(
@@ -171,7 +174,8 @@ class PPOConfig:
     value_coef: float = dataclasses.field(default=0.5, metadata=_doc("value loss weight"))
     entropy_coef: float = dataclasses.field(default=0.0, metadata=_doc("entropy bonus"))
     kl_target: float = dataclasses.field(default=0.01, metadata=_doc("target KL per update"))
-    kl_coef: float = dataclasses.field(default=0.1, metadata=_doc("initial KL penalty"))
+    kl_coef: float = dataclasses.field(default=0.1, metadata=_doc(
+        "initial KL penalty (0 with --no-adaptive-kl-coef: none)"))
     adaptive_kl_coef: bool = dataclasses.field(default=True, metadata=_doc(
         "double / halve the KL penalty around the target"))
     learning_rate: float = dataclasses.field(default=3e-4, metadata=_doc("Adam step size"))
@@ -193,9 +197,13 @@ class PPOConfig:
             raise ValueError(f"--gamma must satisfy 0 < gamma <= 1, got {self.gamma}")
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ValueError(f"--gae-lambda must be in [0, 1], got {self.gae_lambda}")
-        _positive(self, "learning_rate", "kl_target", "kl_coef", "clip_eps", "max_grad_norm",
+        _positive(self, "learning_rate", "kl_target", "clip_eps", "max_grad_norm",
                   "reward_scale", "num_minibatches", "update_epochs")
-        _non_negative(self, "value_coef", "entropy_coef", "value_warmup", "direction_decay")
+        _non_negative(self, "kl_coef", "value_coef", "entropy_coef", "value_warmup",
+                      "direction_decay")
+        if self.kl_coef == 0.0 and self.adaptive_kl_coef:
+            raise ValueError("--kl-coef 0 with an adaptive KL penalty stays 0; for no KL "
+                             "penalty also pass --no-adaptive-kl-coef")
         _one_of("ppo", "lr_schedule", self.lr_schedule, LR_SCHEDULES)
 
 

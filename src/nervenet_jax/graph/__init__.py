@@ -15,6 +15,7 @@ from nervenet_jax.graph.agent import (
 )
 from nervenet_jax.graph.padded import (
     PaddedGraph,
+    message_functions,
     observation_groups,
     pad,
     pad_observation,
@@ -25,5 +26,5 @@ from nervenet_jax.graph.padded import (
 
 __all__ = ["EDGE_TYPES", "NODE_TYPES", "ROOT_KIND", "SUPER_KIND", "AgentGraph", "ObsSpec",
            "PaddedGraph", "edge_type_id", "from_mjcf", "kind_of", "load_model",
-           "observation_groups", "pad", "pad_observation", "split_states", "union",
-           "union_observation"]
+           "message_functions", "observation_groups", "pad", "pad_observation", "split_states",
+           "union", "union_observation"]

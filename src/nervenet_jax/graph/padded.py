@@ -13,6 +13,12 @@ from flax import struct
 from nervenet_jax.graph.agent import EDGE_TYPES, AgentGraph, kind_vocabulary
 
 
+def message_functions(directed: bool, typed: bool = True) -> int:
+    """How many message functions a graph network has: one per edge type (or one in all when
+    not ``typed``), twice that with a direction."""
+    return (len(EDGE_TYPES) if typed else 1) * (2 if directed else 1)
+
+
 @struct.dataclass
 class PaddedGraph:
     """One or more agent graphs padded to common sizes (leading axis G when batched).
@@ -71,18 +77,22 @@ class PaddedGraph:
         sender_kind = np.take_along_axis(np.asarray(self.node_kind), np.asarray(self.senders), -1)
         return up & np.isin(sender_kind, ids)
 
-    def message_type(self, directed: bool | Sequence[str] = False) -> np.ndarray:
-        """(..., E) host-side index of each edge's message function: ``edge_type``, plus
-        ``len(EDGE_TYPES)`` where ``message_up(directed)`` gives the message its own
-        up-the-tree function."""
-        types = np.asarray(self.edge_type)
-        return types + len(EDGE_TYPES) * self.message_up(directed) if directed else types
+    def message_type(self, directed: bool | Sequence[str] = False,
+                     typed: bool = True) -> np.ndarray:
+        """(..., E) host-side index of each edge's message function: ``edge_type`` (0 for every
+        edge when not ``typed``: one function for all edge types), plus the number of those
+        functions where ``message_up(directed)`` gives the message its own up-the-tree one."""
+        types = np.asarray(self.edge_type) if typed else np.zeros_like(self.edge_type)
+        if not directed:
+            return types
+        return types + message_functions(False, typed) * self.message_up(directed)
 
-    def adjacency(self, directed: bool | Sequence[str] = False) -> jnp.ndarray:
-        """Dense (..., message type, receiver, sender) 0/1 adjacency of the unmasked edges,
-        over the types of ``message_type(directed)``."""
-        n, t = self.num_nodes, len(EDGE_TYPES) * (2 if directed else 1)
-        onehot_t = (jnp.eye(t, dtype=jnp.float32)[self.message_type(directed)]
+    def adjacency(self, directed: bool | Sequence[str] = False,
+                  typed: bool = True) -> jnp.ndarray:
+        """Dense (..., message function, receiver, sender) 0/1 adjacency of the unmasked edges,
+        over the functions of ``message_type(directed, typed)``."""
+        n, t = self.num_nodes, message_functions(bool(directed), typed)
+        onehot_t = (jnp.eye(t, dtype=jnp.float32)[self.message_type(directed, typed)]
                     * self.edge_mask[..., None])
         recv = jnp.eye(n, dtype=jnp.float32)[self.receivers]
         send = jnp.eye(n, dtype=jnp.float32)[self.senders]

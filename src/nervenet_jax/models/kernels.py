@@ -135,11 +135,11 @@ def _aggregator(g: PaddedGraph, net, perf):
     inv_degree = (1.0 / jnp.maximum(jax.ops.segment_sum(edge_mask, g.receivers, n), 1.0))
     inv_degree = inv_degree[:, None, None] if node_major else inv_degree[:, None]
     scale = (lambda a: a * inv_degree) if net.aggregation == "mean" else (lambda a: a)
-    functions = g.message_type(directed(net))
+    functions = g.message_type(directed(net), net.edge_types)
 
     if perf.message_passing in ("dense", "senders") and net.aggregation != "max":
         present = np.unique(functions[np.asarray(g.edge_mask)])
-        adjacency = g.adjacency(directed(net))[present]  # (T', R, S)
+        adjacency = g.adjacency(directed(net), net.edge_types)[present]  # (T', R, S)
         senders, real = np.asarray(g.senders), np.asarray(g.edge_mask)
         if perf.message_passing == "senders":  # each type's messages from its senders only
             cols = [np.unique(senders[real & (functions == t)]) for t in present]

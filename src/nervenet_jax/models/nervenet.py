@@ -8,7 +8,8 @@ pass, for observations ``obs`` of shape ``(..., observation_size)``:
    linear map and tanh give ``e``, and a learned embedding of the node's kind is appended:
    ``h0 = [tanh(W_type x + b_type), kind_embed[kind]]``.
 2. **Messages** (4.2.2): along every edge, ``m = tanh(W_e h_sender + b_e)``, one function per
-   edge type (``directed``: a second one for messages up the tree).
+   edge type (``directed``: a second one for messages up the tree; without ``edge_types``,
+   one function for every edge type, as appendix A.4's "disable edge type").
 3. **Aggregation**: the mean (or sum, or max) of the messages a node receives.
 4. **Update**: a GRU per node type, ``h <- GRU_type(aggregate, h)``.
 5. Steps 2-4 are repeated ``prop_steps`` (T) times with the same weights.
@@ -29,7 +30,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from nervenet_jax.graph import EDGE_TYPES, NODE_TYPES, PaddedGraph
+from nervenet_jax.graph import NODE_TYPES, PaddedGraph, message_functions
 from nervenet_jax.models.layers import (
     Matmul,
     Network,
@@ -56,13 +57,13 @@ def gnn_init(key: jax.Array, g: PaddedGraph, net) -> Params:
     """Input, kind-embedding, message and update weights of one graph network."""
     k_in, k_kind, k_msg, k_up = jax.random.split(key, 4)
     h, k_obs, types = net.hidden, int(g.obs_index.shape[-1]), len(NODE_TYPES)
-    functions = len(EDGE_TYPES) * (2 if net.edge_direction == "directed" else 1)
+    functions = message_functions(net.edge_direction == "directed", net.edge_types)
     params = {"input": dense_init(k_in, k_obs, h - net.kind_embed, 1.0, types),
               "kind_embed": 0.1 * jax.random.normal(k_kind, (len(g.kinds), net.kind_embed)),
               "message": dense_init(k_msg, h, h, 1.0, functions)}
     if net.edge_direction == "tied":  # shared weights plus a difference per direction
-        params["message_delta"] = {"w": jnp.zeros((2 * len(EDGE_TYPES), h, h)),
-                                   "b": jnp.zeros((2 * len(EDGE_TYPES), h))}
+        both = message_functions(True, net.edge_types)
+        params["message_delta"] = {"w": jnp.zeros((both, h, h)), "b": jnp.zeros((both, h))}
     params["update"] = (gru_init(k_up, h, h, types) if net.update == "gru"
                         else dense_init(k_up, 2 * h, h, 1.0, types))
     return params
@@ -114,7 +115,8 @@ def gnn_states(p: Params, g: PaddedGraph, obs: jax.Array, net) -> jax.Array:
     e = jnp.tanh(typed(p["input"], x, g.node_type))
     kind = jnp.broadcast_to(p["kind_embed"][g.node_kind], e.shape[:-1] + (net.kind_embed,))
     h = jnp.concatenate([e, kind], -1) * node_mask
-    weights, functions = message_weights(p, net), g.message_type(directed(net))
+    weights = message_weights(p, net)
+    functions = g.message_type(directed(net), net.edge_types)
     for _ in range(net.prop_steps):
         msgs = jnp.tanh(typed(weights, h[..., g.senders, :], functions))  # (..., E, H)
         agg = aggregate(msgs, g, net.aggregation)
