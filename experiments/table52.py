@@ -31,15 +31,18 @@ SETS = {
     "NerveNet": ("nervenet", "h200-nervenet-Walkers-fast-1.76M", "nervenet"),
     "MLP": ("mlp-sharing", "h200-mlp-sharing-Walkers-fast-3.89M", "mlp"),
 }
-# the paper's other multi-task models: rows only where a multi-task run's records exist
-# (``benchmarks/results/runs/h200-<model>-Walkers-fast*``, the newest by name)
-OPTIONAL = {"TreeNet": ("treenet", "treenet"), "MLP-aggregation": ("mlp-aggregation", "mlp")}
+# the paper's other multi-task models, and NerveNet by its appendix A.4 recipe (label
+# nervenet-a4): rows only where a multi-task run's records exist
+# (``benchmarks/results/runs/<card>-<label>-Walkers-fast*``, the newest by name)
+OPTIONAL = {"TreeNet": ("treenet", "treenet"), "MLP-aggregation": ("mlp-aggregation", "mlp"),
+            "NerveNet (A.4)": ("nervenet-a4", "nervenet")}
 # Table 5.2 of the paper: multi-task reward and multi / single ratio per walker
 PAPER = {
     "NerveNet": ((2536.5, 2113.6, 1714.6, 2054.5, 2343.6), (0.963, 1.018, 0.988, 1.059, 1.064)),
     "MLP": ((1775.8, 1369.6, 1198.9, 1249.2, 2084.1), (0.577, 0.620, 0.482, 0.545, 0.697)),
     "TreeNet": ((237.8, 417.3, 224.1, 247.0, 223.3), (0.793, 0.980, 0.574, 1.412, 0.992)),
     "MLP-aggregation": (None, None),
+    "NerveNet (A.4)": (None, None),  # the paper's NerveNet row is this recipe's
 }
 LAST = 40  # iterations averaged, as the paper's "reward of the last 40 iterations"
 
@@ -56,6 +59,18 @@ def training_return(run: Path, metric: str, until: float | None = None) -> tuple
     return float(np.mean(values)), min(ends)
 
 
+def single_run(model: str, walker: str) -> Path | None:
+    """The single-walker run of ``model`` on ``walker`` (``<card>-<model>-<walker>-fast``, the
+    newest by name), or None."""
+    runs = sorted(RUNS.glob(f"*-{model}-{walker}-fast"))
+    return runs[-1] if runs else None
+
+
+def last_steps(run: Path) -> float:
+    """The env steps of a run's shortest seed."""
+    return min(float(curve(rows, "env_steps")[1][-1]) for rows in read_metrics(run).values())
+
+
 def evaluated(path: Path, walker: str) -> float | None:
     """Mean over seeds of the 100-episode reward from a record, or None where it is missing."""
     if not path.exists():
@@ -67,7 +82,7 @@ def sets() -> dict[str, tuple[str, str, str]]:
     """``SETS`` and the ``OPTIONAL`` sets whose multi-task run has records here."""
     found = dict(SETS)
     for name, (multi_model, single_model) in OPTIONAL.items():
-        runs = sorted(RUNS.glob(f"h200-{multi_model}-Walkers-fast*"))
+        runs = sorted(RUNS.glob(f"*-{multi_model}-Walkers-fast*"))
         if runs:
             found[name] = (multi_model, runs[-1].name, single_model)
     return found
@@ -84,15 +99,21 @@ def build() -> dict:
             row["multi_steps_per_body"] = rec["env_steps_per_body"]
             row["zero_shot_kangaroo"] = rec["mean"].get("WalkerKangaroo")
         for w in WALKERS:
-            multi_train, steps = training_return(RUNS / multi_run, f"{w}/episode_return")
-            single_run = RUNS / f"h200-{single_model}-{w}-fast"
-            single_train, single_end = (training_return(single_run, "episode_return", steps)
-                                        if single_run.exists() else (None, None))
+            metric = f"{w}/episode_return"
+            multi_train, steps = training_return(RUNS / multi_run, metric)
+            single = single_run(single_model, w)
+            single_train = single_end = single_total = None
+            if single is not None:  # compared at the env steps both runs reached
+                single_total = last_steps(single)
+                if single_total < steps:
+                    multi_train, steps = training_return(RUNS / multi_run, metric, single_total)
+                single_train, single_end = training_return(single, "episode_return", steps)
             row["walkers"][w] = {
                 "multi_reward": evaluated(multi_rec, w),
                 "single_reward": evaluated(RESULTS / "multitask" / f"{single_model}-{w}.json", w),
                 "multi_train_return": multi_train, "single_train_return": single_train,
                 "at_env_steps": steps, "single_at_env_steps": single_end,
+                "single_env_steps": single_total,
                 "ratio": None if single_train is None else multi_train / single_train,
             }
         out[name] = row
@@ -112,7 +133,10 @@ def markdown(table: dict) -> str:
     lines = [head, sep]
     for name, row in table.items():
         multi_m = row.get("multi_steps_per_body", 0) / 1e6
-        for kind, label in (("single", f"{name}, one walker each (5M steps)"),
+        single_steps = [row["walkers"][w]["single_env_steps"] for w in WALKERS]
+        single_m = f"{min(single_steps) / 1e6:.1f}M" if None not in single_steps else "-"
+        for kind, label in (("single", f"{row['single_model']}, one walker each "
+                                       f"({single_m} steps)"),
                             ("multi", f"{row['multi_model']}, five at once "
                                       f"({multi_m:.2f}M per walker)")):
             vals = [row["walkers"][w][f"{kind}_reward"] for w in WALKERS]
@@ -150,19 +174,21 @@ def plot(out: Path) -> None:
         drawn = set()  # a single-walker run once, where two sets share it
         for k, (multi_model, multi_run, single_model) in enumerate(sets().values()):
             for run, metric, label, style in (
-                    (f"h200-{single_model}-{w}-fast", "episode_return", single_model, "-"),
-                    (multi_run, f"{w}/episode_return", f"{multi_model}, five at once", "--")):
-                if run in drawn or not (RUNS / run).exists():
+                    (single_run(single_model, w), "episode_return", single_model, "-"),
+                    (RUNS / multi_run, f"{w}/episode_return", f"{multi_model}, five at once",
+                     "--")):
+                if run is None or run in drawn or not run.exists():
                     continue
                 drawn.add(run)
-                seeds = list(read_metrics(RUNS / run).values())
+                seeds = list(read_metrics(run).values())
                 curves = [curve(rows, metric) for rows in seeds]
                 n = min(len(c[0]) for c in curves)
                 with warnings.catch_warnings():  # iterations before any episode ended
                     warnings.simplefilter("ignore", RuntimeWarning)
                     y = np.nanmean(np.stack([c[1][:n] for c in curves]), axis=0)
-                y = np.convolve(np.nan_to_num(y), np.ones(LAST) / LAST, mode="valid")
-                ax.plot(curves[0][0][LAST - 1:n] / 1e6, y, style, color=f"C{k}", label=label)
+                window = min(LAST, n)  # a run shorter than the window: one point
+                y = np.convolve(np.nan_to_num(y), np.ones(window) / window, mode="valid")
+                ax.plot(curves[0][0][window - 1:n] / 1e6, y, style, color=f"C{k}", label=label)
         ax.set_title(w[len("Walker"):])
         ax.set_xlabel("env steps per walker (M)")
     axes[0].set_ylabel("training episode return (fast physics)")

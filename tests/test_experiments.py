@@ -402,6 +402,14 @@ def test_table52_ratio_compares_training_returns_at_equal_steps(tmp_path, monkey
     assert tree["multi_train_return"] == pytest.approx(15.0) and tree["ratio"] is None
     assert "| treenet / treenet, at 0.10M steps per walker | - | - |" in t52.markdown(
         {"TreeNet": t52.build()["TreeNet"]})
+    for w in t52.WALKERS:  # single-walker runs shorter than the multi-task run (30 of 50
+        # iterations): both compared at the single runs' end
+        write(f"h100-treenet-{w}-fast", [[{"env_steps": steps * (i + 1), "episode_return": 5.0}
+                                         for i in range(30)]])
+    tree = t52.build()["TreeNet"]
+    cell = tree["walkers"]["WalkerWolf"]
+    assert cell["ratio"] == pytest.approx(3.0) and cell["at_env_steps"] == 30 * steps
+    assert "| treenet, one walker each (0.1M steps) |" in t52.markdown({"TreeNet": tree})
     t52.plot(tmp_path / "curves.png")  # the missing runs are left out of the picture
     assert (tmp_path / "curves.png").stat().st_size > 0
 
