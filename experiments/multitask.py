@@ -95,6 +95,8 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="evaluation seed")
     p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--label", help="the records' name before the folder's (default: each "
+                   "checkpoint's model; e.g. nervenet-a4 for NerveNet by the A.4 recipe)")
     p.add_argument("--beside", default="", metavar="SOURCE",
                    help="print the records given as FOLDERS beside SOURCE's single-body agents")
     args = p.parse_args()
@@ -108,7 +110,8 @@ def main() -> None:
     held_out = [x for x in args.zero_shot.split(",") if x]
     for folder in args.folders:
         rec = run_folder(folder, held_out, args.episodes, args.seed)
-        (args.out / f"{rec['model']}-{folder.name}.json").write_text(json.dumps(rec, indent=1))
+        name = f"{args.label or rec['model']}-{folder.name}.json"
+        (args.out / name).write_text(json.dumps(rec, indent=1))
         print(json.dumps(rec["mean"]))
 
 
